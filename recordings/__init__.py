@@ -1,0 +1,1 @@
+"""The rig recording format (MCAP): writer, reader, importers of measured data, replay."""

@@ -1,0 +1,254 @@
+"""Undamped eigenmodes of the ring track, with where their energy lies.
+
+Up to 10 kHz the ring has thousands of modes (every rail wave family makes a comb of
+ring modes, and each of the 100 sleepers has its own). Two solvers:
+
+* :func:`craig_bampton_modes` (default): each sleeper, with its pads and fastening, is
+  reduced to its six interface constraint modes at the rail node plus its
+  fixed-interface modes below ``3 * fmax`` (Craig-Bampton). The reduced problem
+  (rail DOFs + a few per sleeper) is solved densely with LAPACK's MRRR, which returns
+  thousands of eigenpairs in seconds. Below fmax the error is far below 0.1 %
+  (tested against the full model).
+* :func:`eigen_slices`: the full model by shift-invert Lanczos (ARPACK) over
+  consecutive spectrum slices: each slice holds every eigenvalue within its reach.
+  Exact but slow for thousands of modes; the reference the reduction is tested on.
+
+The hysteretic loss factor and the dampers are left out: these are the modes of the
+conservative system that the damped FRF peaks sit near.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse.linalg as spla
+from numpy.typing import NDArray
+
+from solver_bridge.frf import classify_mode, dominant_wavelength
+from solver_bridge.schema import to_mapping
+from solver_bridge.track_model import ALL_PARTS, STEEL_PARTS, TrackModel
+from solver_bridge.track_parameters import TrackParameters
+
+MODEL_VERSION = "ring-timoshenko-1"
+_SLICE_K = 320
+
+
+def config_hash(params: TrackParameters) -> str:
+    """Stable hash of everything the model is built from (plus the model version)."""
+    doc = json.dumps({"v": MODEL_VERSION, "p": to_mapping(params)}, sort_keys=True, default=float)
+    return hashlib.sha256(doc.encode()).hexdigest()[:16]
+
+
+def cache_dir() -> Path:
+    """Where assembled results are cached: $VTRACK_CACHE or ~/.cache/vtrack."""
+    root = os.environ.get("VTRACK_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "vtrack")
+    return Path(root)
+
+
+def eigen_slices(model: TrackModel, fmax_hz: float, k: int = _SLICE_K) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """All eigenpairs with frequency below ``fmax_hz``: (omega^2 ascending, shapes).
+
+    Shapes are M-normalised columns.
+    """
+    K = model.stiffness().tocsc()
+    M = model.mass().tocsc()
+    lam_max = (2.0 * np.pi * fmax_hz) ** 2
+    k = min(k, model.ndof - 2)
+    vals: list[NDArray[np.float64]] = []
+    vecs: list[NDArray[np.float64]] = []
+    covered = 0.0  # every eigenvalue below this is collected
+    sigma = 0.0
+    half_width = None
+    while covered < lam_max:
+        lam, phi = spla.eigsh(K, k=k, M=M, sigma=sigma, which="LM")
+        order = np.argsort(lam)
+        lam, phi = lam[order], phi[:, order]
+        reach = float(np.max(np.abs(lam - sigma)))
+        low, high = sigma - reach, sigma + reach
+        if low > covered * (1 + 1e-9) and covered > 0:
+            # the slice missed part of the spectrum: move the shift back and retry
+            sigma = 0.5 * (covered + sigma)
+            continue
+        top = high - 1e-7 * reach  # boundary eigenvalues may be split: take them next time
+        keep = (lam > covered) & (lam < top) if covered > 0 else lam < top
+        if covered == 0 and sigma == 0.0:
+            keep = lam < top
+        vals.append(lam[keep])
+        vecs.append(phi[:, keep])
+        covered = top
+        half_width = 0.5 * (lam[-1] - lam[0]) if half_width is None else 0.5 * (lam[-1] - lam[0])
+        sigma = covered + 0.9 * half_width
+    lam = np.concatenate(vals)
+    phi = np.hstack(vecs)
+    sel = lam <= lam_max
+    order = np.argsort(lam[sel])
+    return lam[sel][order], phi[:, sel][:, order]
+
+
+def craig_bampton_modes(
+    model: TrackModel, fmax_hz: float, cutoff_factor: float = 3.0
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """All eigenpairs below ``fmax_hz`` via Craig-Bampton reduction of the sleepers.
+
+    Returns (omega^2 ascending, M-normalised shapes over the full model's DOFs).
+    """
+    import scipy.linalg as sla
+    import scipy.sparse as sp
+
+    from solver_bridge.track_model import node_dofs
+
+    mesh = model.mesh
+    K = model.stiffness().tocsr()
+    M = model.mass().tocsr()
+    n_r = 6 * mesh.n_rail_nodes
+    lam_cut = (2 * np.pi * cutoff_factor * fmax_hz) ** 2
+    rows: list[NDArray[np.int64]] = [np.arange(n_r)]
+    cols: list[NDArray[np.int64]] = [np.arange(n_r)]
+    vals: list[NDArray[np.float64]] = [np.ones(n_r)]
+    n_col = n_r
+    cache: dict[bytes, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+    for j in range(model.params.layout.n_sleepers):
+        r = node_dofs(int(mesh.rail_node_at_sleeper[j]))
+        s = np.concatenate([node_dofs(int(nd)) for nd in mesh.sleeper_nodes[j]])
+        kss = K[s][:, s].toarray()
+        ksr = K[s][:, r].toarray()
+        mss = M[s][:, s].toarray()
+        key = np.round(np.concatenate([kss.ravel(), ksr.ravel(), mss.ravel()]) / 1e-9 / np.max(np.abs(kss))).astype(np.int64).tobytes()
+        if key not in cache:
+            psi = -np.linalg.solve(kss, ksr)
+            lam_s, phi_s = sla.eigh(kss, mss)
+            cache[key] = (psi, phi_s[:, lam_s < lam_cut])
+        psi, phi_s = cache[key]
+        nq = phi_s.shape[1]
+        # constraint modes: sleeper DOFs follow the rail node statically
+        rr, cc = np.meshgrid(s, r, indexing="ij")
+        rows.append(rr.ravel()); cols.append(cc.ravel()); vals.append(psi.ravel())
+        qcols = n_col + np.arange(nq)
+        rr, cc = np.meshgrid(s, qcols, indexing="ij")
+        rows.append(rr.ravel()); cols.append(cc.ravel()); vals.append(phi_s.ravel())
+        n_col += nq
+    T = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(model.ndof, n_col))
+    kr = (T.T @ K @ T).toarray()
+    mr = (T.T @ M @ T).toarray()
+    kr = 0.5 * (kr + kr.T)
+    mr = 0.5 * (mr + mr.T)
+    # standard form with the Cholesky factor of M, then MRRR on the eigenvalue window
+    L = sla.cholesky(mr, lower=True, overwrite_a=True, check_finite=False)
+    a = sla.solve_triangular(L, kr, lower=True, overwrite_b=True, check_finite=False)
+    a = sla.solve_triangular(L, a.T, lower=True, overwrite_b=True, check_finite=False)
+    a = 0.5 * (a + a.T)
+    lam_max = (2 * np.pi * fmax_hz) ** 2
+    lam, y = sla.eigh(a, subset_by_value=(-np.inf, lam_max), driver="evr", overwrite_a=True, check_finite=False)
+    q = sla.solve_triangular(L, y, lower=True, trans="T", overwrite_b=True, check_finite=False)
+    return lam, np.asarray(T @ q)
+
+
+@dataclass(frozen=True)
+class ModeTable:
+    """Per mode: frequency, dominant direction, energy shares, wavelength, description."""
+
+    frequencies_hz: NDArray[np.float64]
+    direction: list[str]
+    strain_shares: dict[str, NDArray[np.float64]]
+    kinetic_shares: dict[str, NDArray[np.float64]]
+    wavelength_m: list[float | None]
+    mode: list[str]
+
+    def as_rows(self) -> list[dict[str, object]]:
+        rows = []
+        for i, f in enumerate(self.frequencies_hz):
+            rows.append({
+                "f_hz": float(f),
+                "direction": self.direction[i],
+                "wavelength_m": self.wavelength_m[i],
+                "mode": self.mode[i],
+                "strain_energy_shares": {p: float(v[i]) for p, v in self.strain_shares.items()},
+                "kinetic_energy_shares": {p: float(v[i]) for p, v in self.kinetic_shares.items()},
+            })
+        return rows
+
+    def to_json(self) -> str:
+        return json.dumps(self.as_rows())
+
+    @staticmethod
+    def from_json(text: str) -> "ModeTable":
+        rows = json.loads(text)
+        parts = list(rows[0]["strain_energy_shares"]) if rows else list(ALL_PARTS)
+        kparts = list(rows[0]["kinetic_energy_shares"]) if rows else list(STEEL_PARTS)
+        return ModeTable(
+            frequencies_hz=np.array([r["f_hz"] for r in rows]),
+            direction=[r["direction"] for r in rows],
+            strain_shares={p: np.array([r["strain_energy_shares"][p] for r in rows]) for p in parts},
+            kinetic_shares={p: np.array([r["kinetic_energy_shares"][p] for r in rows]) for p in kparts},
+            wavelength_m=[r["wavelength_m"] for r in rows],
+            mode=[r["mode"] for r in rows],
+        )
+
+
+def mode_table(model: TrackModel, lam: NDArray[np.float64], phi: NDArray[np.float64]) -> ModeTable:
+    """Energy bookkeeping of eigenmodes (strain per component, kinetic per part)."""
+    strain = {p: np.einsum("ij,ij->j", phi, model.K[p] @ phi) for p in ALL_PARTS}
+    total = sum(strain.values())
+    strain = {p: v / total for p, v in strain.items()}
+    kin = {p: np.einsum("ij,ij->j", phi, model.M[p] @ phi) for p in STEEL_PARTS}
+    ktot = sum(kin.values())
+    M = model.mass()
+    comp_kin = {}
+    for c, name in ((0, "x"), (1, "y"), (2, "z")):
+        mask = np.zeros(model.ndof)
+        mask[c::6] = 1.0
+        pm = phi * mask[:, None]
+        comp_kin[name] = np.einsum("ij,ij->j", pm, M @ pm)
+    rail_comp = {}
+    for c, name in ((0, "rail_x"), (1, "rail_y"), (2, "rail_z"), (3, "rail_torsion")):
+        mask = np.zeros(model.ndof)
+        mask[model.rail_dofs(c)] = 1.0
+        pm = phi * mask[:, None]
+        rail_comp[name] = np.einsum("ij,ij->j", pm, model.M["rail"] @ pm)
+    kin_shares = {p: v / ktot for p, v in kin.items()}
+    kin_shares.update({k: v / ktot for k, v in rail_comp.items()})
+    names = np.array(["x", "y", "z"])
+    direction = list(names[np.argmax(np.vstack([comp_kin[n] for n in names]), axis=0)])
+    span = model.mesh.circumference_m / model.params.layout.n_sleepers
+    wl: list[float | None] = []
+    labels = []
+    for i in range(lam.size):
+        comp = {"x": 0, "y": 1, "z": 2}[direction[i]]
+        lw = dominant_wavelength(model.mesh.rail_arc_m, phi[model.rail_dofs(comp), i].astype(complex), model.mesh.circumference_m)
+        wl.append(lw)
+        labels.append(
+            classify_mode(
+                direction[i],
+                {p: float(strain[p][i]) for p in ALL_PARTS},
+                {k: float(v[i]) for k, v in kin_shares.items()},
+                lw,
+                span,
+            )
+        )
+    return ModeTable(np.sqrt(np.maximum(lam, 0.0)) / (2 * np.pi), direction, strain, kin_shares, wl, labels)
+
+
+def track_modes(model: TrackModel, fmax_hz: float, use_cache: bool = True) -> ModeTable:
+    """Mode table up to ``fmax_hz``, cached on disk by configuration hash."""
+    path = cache_dir() / f"modes-{config_hash(model.params)}-{fmax_hz:.0f}.json"
+    if use_cache and path.exists():
+        try:
+            return ModeTable.from_json(path.read_text())
+        except (ValueError, KeyError):
+            pass  # a damaged cache entry is recomputed
+    lam, phi = craig_bampton_modes(model, fmax_hz)
+    table = mode_table(model, lam, phi)
+    if use_cache:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text(table.to_json())
+            tmp.replace(path)
+        except OSError:
+            pass  # caching is an optimisation only
+    return table

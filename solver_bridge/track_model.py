@@ -1,0 +1,246 @@
+"""Assembly of the ring-track FE model: sparse stiffness, damping and mass by component.
+
+Components are kept apart (rail, sleepers, clipped and unclipped fastenings, pads,
+joints) so energy shares per mode and per forced response can be read off, and so
+the frequency-domain solve can treat them differently: the steel parts carry a
+hysteretic loss factor (complex stiffness), the discrete resilient elements carry the
+published viscous dampers. Together that damping is non-proportional, and the
+frequency-domain solve uses it as it is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from solver_bridge.beam import (
+    offset_link,
+    rectangle_shear_coefficient,
+    rectangle_torsion_constant,
+    rigid_offset,
+    timoshenko_beam,
+)
+from solver_bridge.ring_mesh import RingMesh, build_ring_mesh
+from solver_bridge.schema import validate
+from solver_bridge.track_parameters import TrackParameters
+
+STEEL_PARTS = ("rail", "sleeper")
+RESILIENT_PARTS = ("fastening_clipped", "fastening_unclipped", "pad", "joint")
+ALL_PARTS = STEEL_PARTS + RESILIENT_PARTS
+DOF_PER_NODE = 6
+
+
+class _Triplets:
+    """COO accumulator for one sparse matrix."""
+
+    def __init__(self) -> None:
+        self.rows: list[NDArray[np.int64]] = []
+        self.cols: list[NDArray[np.int64]] = []
+        self.vals: list[NDArray[np.float64]] = []
+
+    def add(self, dofs: NDArray[np.int64], mat: NDArray[np.float64]) -> None:
+        r, c = np.meshgrid(dofs, dofs, indexing="ij")
+        self.rows.append(r.ravel())
+        self.cols.append(c.ravel())
+        self.vals.append(mat.ravel())
+
+    def matrix(self, n: int) -> sp.csc_matrix:
+        if not self.vals:
+            return sp.csc_matrix((n, n))
+        m = sp.coo_matrix(
+            (np.concatenate(self.vals), (np.concatenate(self.rows), np.concatenate(self.cols))), shape=(n, n)
+        ).tocsc()
+        m.sum_duplicates()
+        return m
+
+
+def node_dofs(node: int) -> NDArray[np.int64]:
+    return np.arange(DOF_PER_NODE * node, DOF_PER_NODE * node + DOF_PER_NODE, dtype=np.int64)
+
+
+def _element_frame(p_a: NDArray[np.float64], p_b: NDArray[np.float64], up: NDArray[np.float64]) -> NDArray[np.float64]:
+    ex = p_b - p_a
+    length = float(np.linalg.norm(ex))
+    ex = ex / length
+    ez = up - np.dot(up, ex) * ex
+    ez /= np.linalg.norm(ez)
+    ey = np.cross(ez, ex)
+    return np.array([ex, ey, ez])
+
+
+def _to_nodes(R_elem: NDArray[np.float64], F_a: NDArray[np.float64], F_b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """12x12 map from node-frame DOFs to element-frame DOFs."""
+    T = np.zeros((12, 12))
+    Ta = R_elem @ F_a.T
+    Tb = R_elem @ F_b.T
+    T[0:3, 0:3] = T[3:6, 3:6] = Ta
+    T[6:9, 6:9] = T[9:12, 9:12] = Tb
+    return T
+
+
+@dataclass
+class TrackModel:
+    """The assembled ring track: mesh, parameters and sparse matrices by component.
+
+    ``K[part]``, ``C[part]`` and ``M[part]`` are CSC matrices over all DOFs (6 per node,
+    in node frames, SI: N/m, N/rad, N s/m, kg). Mass exists for the steel parts only.
+    """
+
+    params: TrackParameters
+    mesh: RingMesh
+    K: dict[str, sp.csc_matrix]
+    C: dict[str, sp.csc_matrix]
+    M: dict[str, sp.csc_matrix]
+    ndof: int
+    _cache: dict[str, object] = field(default_factory=dict, repr=False)
+
+    # --- totals -------------------------------------------------------------------
+    def stiffness(self) -> sp.csc_matrix:
+        return sum((self.K[p] for p in ALL_PARTS), sp.csc_matrix((self.ndof, self.ndof))).tocsc()
+
+    def steel_stiffness(self) -> sp.csc_matrix:
+        return (self.K["rail"] + self.K["sleeper"]).tocsc()
+
+    def resilient_stiffness(self) -> sp.csc_matrix:
+        return sum((self.K[p] for p in RESILIENT_PARTS), sp.csc_matrix((self.ndof, self.ndof))).tocsc()
+
+    def damping(self) -> sp.csc_matrix:
+        return sum((self.C[p] for p in ALL_PARTS), sp.csc_matrix((self.ndof, self.ndof))).tocsc()
+
+    def mass(self) -> sp.csc_matrix:
+        return (self.M["rail"] + self.M["sleeper"]).tocsc()
+
+    # --- points on the rail ---------------------------------------------------------
+    def rail_point_offset(self, where: str) -> NDArray[np.float64]:
+        """Offset from the rail centroid (node) to a named point of the section, m.
+
+        ``head``: top of the head on the centre line; ``gauge``: the gauge face (inner
+        side of the head, 8 mm below its top); ``neutral``: the centroid; ``foot``: the
+        bottom of the foot.
+        """
+        r = self.params.rail
+        top = r.height_m - r.centroid_height_m
+        if where == "head":
+            return np.array([0.0, 0.0, top])
+        if where == "gauge":
+            return np.array([0.0, 0.5 * r.head_width_m, top - 0.008])
+        if where == "neutral":
+            return np.zeros(3)
+        if where == "foot":
+            return np.array([0.0, 0.0, -r.centroid_height_m])
+        raise ValueError(f"unknown rail point {where!r}")
+
+    def point_vector(self, node: int, offset_m: NDArray[np.float64], direction: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Dense vector b with b @ u = displacement of a point rigidly offset from ``node``
+        along ``direction`` (both in the node frame). Also the load vector of a unit force
+        there (reciprocity)."""
+        b = np.zeros(self.ndof)
+        b[node_dofs(node)] = np.asarray(direction, float) @ rigid_offset(np.asarray(offset_m, float))
+        return b
+
+    def rail_dofs(self, component: int) -> NDArray[np.int64]:
+        """One DOF component (0..5) of every rail node, in arc order."""
+        return DOF_PER_NODE * np.arange(self.mesh.n_rail_nodes) + component
+
+
+def _axes(params: TrackParameters) -> tuple[float, float]:
+    return params.material.youngs_modulus_pa, params.material.shear_modulus_pa
+
+
+def assemble(params: TrackParameters) -> TrackModel:
+    """Build the ring track model from validated parameters."""
+    validate(params)
+    mesh = build_ring_mesh(params)
+    n = mesh.n_nodes * DOF_PER_NODE
+    mat, rail, slp = params.material, params.rail, params.sleeper
+    E, G = _axes(params)
+    up = np.array([0.0, 0.0, 1.0])
+    K = {p: _Triplets() for p in ALL_PARTS}
+    C = {p: _Triplets() for p in ALL_PARTS}
+    M = {p: _Triplets() for p in STEEL_PARTS}
+
+    # rail: local y lateral, z vertical -> I_y is the vertical-bending second moment
+    for a, b in mesh.rail_elements:
+        R = _element_frame(mesh.positions[a], mesh.positions[b], up)
+        L = float(np.linalg.norm(mesh.positions[b] - mesh.positions[a]))
+        ke, me = timoshenko_beam(
+            L, E, G, mat.density_kg_m3, rail.area_m2, rail.i_vertical_m4, rail.i_lateral_m4,
+            rail.torsion_constant_m4, rail.shear_coeff_lateral, rail.shear_coeff_vertical,
+            rail.shear_centre_offset_m,
+        )
+        T = _to_nodes(R, mesh.frames[a], mesh.frames[b])
+        dofs = np.concatenate([node_dofs(a), node_dofs(b)])
+        K["rail"].add(dofs, T.T @ ke @ T)
+        M["rail"].add(dofs, T.T @ me @ T)
+
+    # sleepers: element x radial, y along the rail (width b), z vertical (height h)
+    b_w, h = slp.width_m, slp.height_m
+    a_s = b_w * h
+    i_vert = b_w * h**3 / 12.0  # about the element's y: vertical bending
+    i_horz = h * b_w**3 / 12.0
+    j_s = rectangle_torsion_constant(b_w, h)
+    kappa = rectangle_shear_coefficient(mat.poisson_ratio)
+    for a, b in mesh.sleeper_elements:
+        R = _element_frame(mesh.positions[a], mesh.positions[b], up)
+        L = float(np.linalg.norm(mesh.positions[b] - mesh.positions[a]))
+        ke, me = timoshenko_beam(L, E, G, mat.density_kg_m3, a_s, i_vert, i_horz, j_s, kappa, kappa)
+        T = _to_nodes(R, mesh.frames[a], mesh.frames[b])
+        dofs = np.concatenate([node_dofs(a), node_dofs(b)])
+        K["sleeper"].add(dofs, T.T @ ke @ T)
+        M["sleeper"].add(dofs, T.T @ me @ T)
+
+    # fastenings: rail foot point to sleeper top point, footprint rotational stiffness
+    foot = np.array([0.0, 0.0, -rail.centroid_height_m])
+    top = np.array([0.0, 0.0, 0.5 * h])
+    B = offset_link(foot, top)
+    w_f, a_p = rail.foot_width_m, params.fastening.pad_length_m
+
+    def footprint(kx: float, ky: float, kz: float) -> NDArray[np.float64]:
+        return np.array([kx, ky, kz, kz * w_f**2 / 12.0, kz * a_p**2 / 12.0, (kx * w_f**2 + ky * a_p**2) / 12.0])
+
+    for j in range(params.layout.n_sleepers):
+        sd = params.fastening.clipped if mesh.clipped[j] else params.fastening.unclipped
+        part = "fastening_clipped" if mesh.clipped[j] else "fastening_unclipped"
+        dofs = np.concatenate([node_dofs(int(mesh.rail_node_at_sleeper[j])), node_dofs(int(mesh.seat_node_at_sleeper[j]))])
+        K[part].add(dofs, B.T @ np.diag(footprint(*sd.k)) @ B)
+        C[part].add(dofs, B.T @ np.diag(footprint(*sd.c)) @ B)
+
+    # pads: grounded at the sleeper bottom, spread along the sleeper by tributary length;
+    # across the sleeper's width they resist its roll (rotation about its own axis)
+    bottom = np.array([0.0, 0.0, -0.5 * h])
+    Pb = np.vstack([rigid_offset(bottom), np.hstack([np.zeros((3, 3)), np.eye(3)])])
+    pad = params.pad.spring
+    for j in range(params.layout.n_sleepers):
+        for node, wgt in zip(mesh.sleeper_nodes[j], mesh.sleeper_node_weights):
+            kx, ky, kz = (wgt * v for v in pad.k)
+            cx, cy, cz = (wgt * v for v in pad.c)
+            # node frame x is along the rail: roll of the sleeper is rotation about node y
+            kd = np.array([kx, ky, kz, 0.0, kz * b_w**2 / 12.0, kx * b_w**2 / 12.0])
+            cd = np.array([cx, cy, cz, 0.0, cz * b_w**2 / 12.0, cx * b_w**2 / 12.0])
+            dofs = node_dofs(int(node))
+            K["pad"].add(dofs, Pb.T @ np.diag(kd) @ Pb)
+            C["pad"].add(dofs, Pb.T @ np.diag(cd) @ Pb)
+
+    # rail joints: 6-DOF spring-damper between the coincident section ends
+    jp = params.joints
+    kj = np.array([
+        jp.axial_n_per_m, jp.shear_lateral_n_per_m, jp.shear_vertical_n_per_m,
+        jp.torsion_nm_per_rad, jp.bending_vertical_nm_per_rad, jp.bending_lateral_nm_per_rad,
+    ])
+    Bj = offset_link(np.zeros(3), np.zeros(3))
+    for a, b in mesh.joints:
+        dofs = np.concatenate([node_dofs(int(a)), node_dofs(int(b))])
+        K["joint"].add(dofs, Bj.T @ np.diag(kj) @ Bj)
+        C["joint"].add(dofs, Bj.T @ np.diag(kj * jp.damping_ratio_to_stiffness_s) @ Bj)
+
+    return TrackModel(
+        params=params,
+        mesh=mesh,
+        K={p: K[p].matrix(n) for p in ALL_PARTS},
+        C={p: C[p].matrix(n) for p in ALL_PARTS},
+        M={p: M[p].matrix(n) for p in STEEL_PARTS},
+        ndof=n,
+    )

@@ -1,0 +1,30 @@
+"""Shared fixtures: the published reference figures and one assembled default model."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "vtrack.json"
+
+
+@pytest.fixture(scope="session")
+def reference() -> dict:
+    if not REFERENCE.exists():
+        pytest.fail(f"reference figures not found at {REFERENCE} (shared/ must sit beside the repository)")
+    return json.loads(REFERENCE.read_text())
+
+
+@pytest.fixture(scope="session")
+def default_model():
+    from solver_bridge.track_model import assemble
+    from solver_bridge.track_parameters import TrackParameters
+
+    return assemble(TrackParameters())
+
+
+@pytest.fixture(autouse=True)
+def _isolated_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("VTRACK_CACHE", str(tmp_path / "cache"))

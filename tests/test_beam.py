@@ -1,0 +1,71 @@
+"""Timoshenko beam elements against closed-form beam theory."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+
+from solver_bridge.beam import plane_bending, rigid_offset, timoshenko_beam
+
+
+def timoshenko_ss_frequency(n: int, span_m: float, E: float, G: float, rho: float, A: float, I: float, kappa: float) -> float:
+    """Lowest-branch frequency (Hz) of mode n of a simply supported Timoshenko beam."""
+    k = n * np.pi / span_m
+    kga = kappa * G * A
+    a = rho * A * rho * I
+    b = -(rho * A * (E * I * k * k + kga) + rho * I * kga * k * k)
+    c = kga * k * k * (E * I * k * k + kga) - (kga * k) ** 2
+    return float(np.sqrt((-b - np.sqrt(b * b - 4 * a * c)) / (2 * a)) / (2 * np.pi))
+
+
+def test_simply_supported_timoshenko_frequencies_converge_to_theory():
+    """A pinned-pinned S7-like span (span = 2 rail heights: shear and rotary inertia matter)."""
+    E, G, rho, A, I, kappa, L = 210e9, 210e9 / 2.6, 7850.0, 8.7e-4, 5.1e-7, 0.42, 0.125
+    n_el = 24
+    le = L / n_el
+    K = np.zeros((2 * n_el + 2,) * 2)
+    M = np.zeros_like(K)
+    for e in range(n_el):
+        k, m = plane_bending(le, E * I, kappa * G * A, rho * A, rho * I)
+        d = slice(2 * e, 2 * e + 4)
+        K[d, d] += k
+        M[d, d] += m
+    free = [i for i in range(K.shape[0]) if i not in (0, 2 * n_el)]
+    w = np.sqrt(sla.eigh(K[np.ix_(free, free)], M[np.ix_(free, free)], eigvals_only=True))
+    f_fe = w / (2 * np.pi)
+    f1 = timoshenko_ss_frequency(1, L, E, G, rho, A, I, kappa)
+    assert abs(f_fe[0] / f1 - 1) < 1e-3
+    f_euler = (np.pi / L) ** 2 * np.sqrt(E * I / (rho * A)) / (2 * np.pi)
+    assert f1 < 0.6 * f_euler, "at a span of two rail heights shear and rotary inertia halve the frequency"
+
+
+def test_beam_stiffness_is_symmetric_and_has_six_rigid_modes():
+    K, M = timoshenko_beam(0.05, 210e9, 80e9, 7850, 8.7e-4, 5e-7, 6.6e-8, 2.5e-8, 0.45, 0.42, -0.015)
+    assert np.allclose(K, K.T, atol=1e-6 * np.abs(K).max())
+    ev = np.linalg.eigvalsh(K)
+    assert np.sum(np.abs(ev) < 1e-8 * ev.max()) == 6
+    assert np.all(np.linalg.eigvalsh(M) > 0)
+
+
+def test_shear_centre_offset_couples_lateral_force_and_twist():
+    """A lateral force through the centroid (above the shear centre) twists the rail."""
+    def tip_twist(e_z: float) -> float:
+        K, _ = timoshenko_beam(0.5, 210e9, 80e9, 7850, 8.7e-4, 5e-7, 6.6e-8, 2.5e-8, 0.45, 0.42, e_z)
+        free = np.arange(6, 12)  # clamp node 1
+        f = np.zeros(6)
+        f[1] = 1000.0  # lateral tip force at the centroid
+        u = np.linalg.solve(K[np.ix_(free, free)], f)
+        return float(u[3])
+
+    assert abs(tip_twist(0.0)) < 1e-12
+    twist = tip_twist(-0.0157)
+    # the force acts 15.7 mm above the shear centre: torque about x = r x F = -F * 0.0157,
+    # twist = T L / (G J)
+    assert np.isclose(twist, -1000.0 * 0.0157 * 0.5 / (80e9 * 2.5e-8), rtol=1e-6)
+
+
+def test_rigid_offset_is_small_rotation_cross_product():
+    r = np.array([0.01, -0.02, 0.03])
+    theta = np.array([1e-3, -2e-3, 5e-4])
+    u = np.concatenate([np.zeros(3), theta])
+    assert np.allclose(rigid_offset(r) @ u, np.cross(theta, r))

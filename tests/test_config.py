@@ -1,0 +1,80 @@
+"""Rig configuration: defaults are the published rig, bad fields are named."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from solver_bridge.track_parameters import default_clipped_sleepers
+from twin.config import ConfigError, dump_config, load_config
+
+
+def test_defaults_equal_published_rig(reference):
+    cfg = load_config()
+    t = cfg.track
+    for axis, key in (("x", "longitudinal"), ("y", "lateral"), ("z", "vertical")):
+        ref_f = reference["fastening_per_rail_seat"][key]
+        ref_p = reference["rubber_pad_ballast"][key]
+        assert getattr(t.fastening.clipped, f"k_{axis}_n_per_m") == ref_f["k"]
+        assert getattr(t.fastening.clipped, f"c_{axis}_ns_per_m") == ref_f["c"]
+        assert getattr(t.pad.spring, f"k_{axis}_n_per_m") == ref_p["k"]
+        assert getattr(t.pad.spring, f"c_{axis}_ns_per_m") == ref_p["c"]
+    rig = reference["rig"]
+    assert t.layout.n_sleepers == rig["sleepers"]
+    assert t.layout.ring_diameter_m == rig["ring_diameter"]
+    assert t.layout.sensor_sleeper == rig["sensor_sleeper"]
+    assert math.isclose(np.mean(t.layout.spans_m()), rig["sleeper_span_mean"], rel_tol=0.01)
+    assert len(t.joints.arc_positions_from_sensor_m) == rig["rail_joints"]
+    assert t.material.youngs_modulus_pa == reference["materials"]["E"]
+    assert cfg.wheel.suspension_stiffness_n_per_m == rig["suspension_stiffness"]
+    assert cfg.condition.preload_n == reference["nominal_condition"]["preload"]
+    assert math.isclose(cfg.condition.speed_m_per_s, reference["nominal_condition"]["speed"], rel_tol=0.01)
+
+
+def test_clip_pattern_follows_rig_rule():
+    clips = default_clipped_sleepers(100, 75)
+    gaps = np.diff(list(clips) + [clips[0] + 100])
+    assert set(gaps.tolist()) <= {3, 4}, "clips every three or four sleepers, including across sleeper 100 -> 1"
+    assert 75 in clips
+    assert len(clips) == 29
+
+
+def test_toml_round_trip(tmp_path):
+    cfg = load_config()
+    p = tmp_path / "rig.toml"
+    p.write_text(dump_config(cfg))
+    assert load_config(p) == cfg
+
+
+@pytest.mark.parametrize(
+    "text, field",
+    [
+        ("[track.fastening.clipped]\nk_z_n_per_m = -2.9e8\n", "track.fastening.clipped.k_z_n_per_m"),
+        ("[track.pad.spring]\nk_zz = 1.0\n", "track.pad.spring.k_zz"),
+        ("[condition]\npreload_n = 9000.0\n", "condition.preload_n"),
+        ("[condition]\nangle_of_attack_rad = 0.05\n", "condition.angle_of_attack_rad"),
+        ("[track.layout]\nclipped_sleepers = [1, 101]\n", "track.layout.clipped_sleepers"),
+        ("[track.layout]\nsensor_sleeper = 0\n", "track.layout.sensor_sleeper"),
+        ("[track.mesh]\nsleeper_elements = 7\n", "track.mesh.sleeper_elements"),
+        ('[track.rail]\narea_m2 = "big"\n', "track.rail.area_m2"),
+        ("[track.sleeper]\nheight_m = nan\n", "track.sleeper.height_m"),
+    ],
+)
+def test_bad_field_is_named(tmp_path, text, field):
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError) as exc:
+        load_config(p)
+    msg = str(exc.value)
+    assert field in msg and str(p) in msg and "\n" not in msg
+
+
+def test_unreadable_config(tmp_path):
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_config(tmp_path / "missing.toml")
+    p = tmp_path / "broken.toml"
+    p.write_text("[track\n")
+    with pytest.raises(ConfigError, match="invalid TOML"):
+        load_config(p)

@@ -1,0 +1,135 @@
+"""The ring-track FE model against hand calculations and beam theory."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import scipy.sparse.linalg as spla
+
+from solver_bridge.frf import (
+    energy_shares,
+    forced_response,
+    frequency_grid,
+    hammer,
+    hammer_vectors,
+    point_receptance,
+)
+from solver_bridge.modes import craig_bampton_modes, eigen_slices
+from solver_bridge.track_model import assemble
+from solver_bridge.track_parameters import Layout, TrackParameters
+from test_beam import timoshenko_ss_frequency
+
+
+def _all_clipped(p: TrackParameters) -> TrackParameters:
+    return p.with_clips(tuple(range(1, p.layout.n_sleepers + 1)))
+
+
+def test_static_point_stiffness_matches_winkler_beam():
+    """Rail on smeared supports (fastening and pad in series per sleeper, rigid sleeper):
+    w/F = beta / (2 k_f) with beta = (k_f / 4EI)^(1/4) (Hetenyi's beam on elastic
+    foundation), plus the Timoshenko shear deflection of the decaying shear force,
+    integral of (F/2) e^(-beta x) cos(beta x) / (kappa G A) dx = F / (4 beta kappa G A)."""
+    base = TrackParameters()
+    p = _all_clipped(replace(base, sleeper=replace(base.sleeper, height_m=0.12)))
+    model = assemble(p)
+    b = hammer_vectors(model, "z", p.layout.sensor_sleeper)
+    u = spla.spsolve(model.stiffness().tocsc(), -b)
+    k_fe = 1.0 / abs(b @ u)
+    span = p.layout.circumference_m / p.layout.n_sleepers
+    k_seat = 1.0 / (1.0 / p.fastening.clipped.k_z_n_per_m + 1.0 / p.pad.spring.k_z_n_per_m)
+    k_f = k_seat / span
+    ei = p.material.youngs_modulus_pa * p.rail.i_vertical_m4
+    beta = (k_f / (4 * ei)) ** 0.25
+    kga = p.rail.shear_coeff_vertical * p.material.shear_modulus_pa * p.rail.area_m2
+    k_hand = 1.0 / (beta / (2 * k_f) + 1.0 / (4 * beta * kga))
+    assert abs(k_fe / k_hand - 1) < 0.05, (k_fe, k_hand)
+
+
+def _pinned_pinned_hz(n_sleepers: int) -> tuple[float, float]:
+    base = TrackParameters()
+    p = _all_clipped(replace(base, layout=replace(Layout(), n_sleepers=n_sleepers, sensor_sleeper=10, clipped_sleepers=(1,))))
+    model = assemble(p)
+    node = int(model.mesh.rail_node_at_sleeper[9]) + p.mesh.rail_elements_per_span // 2  # mid-span
+    b = model.point_vector(node, model.rail_point_offset("head"), np.array([0.0, 0.0, 1.0]))
+    f = frequency_grid(3500.0, 10000.0, 260)
+    r = np.abs(point_receptance(model, b, b, f))
+    span = p.layout.circumference_m / n_sleepers
+    return float(f[np.argmax(r)]), span
+
+
+def test_pinned_pinned_frequency_scales_with_span_as_timoshenko_theory():
+    """Mid-span receptance peaks at the pinned-pinned resonance (wavelength two spans);
+    its shift with the span follows the simply supported Timoshenko beam."""
+    f100, s100 = _pinned_pinned_hz(100)
+    f115, s115 = _pinned_pinned_hz(115)
+    r = TrackParameters().rail
+    args = (210e9, 210e9 / 2.6, 7850.0, r.area_m2, r.i_vertical_m4, r.shear_coeff_vertical)
+    t100 = timoshenko_ss_frequency(1, s100, *args)
+    t115 = timoshenko_ss_frequency(1, s115, *args)
+    assert f115 > f100 * 1.15
+    assert abs((f115 / f100) / (t115 / t100) - 1) < 0.04
+    assert abs(f100 / t100 - 1) < 0.08
+
+
+def _fastening_resonance_hz(p: TrackParameters) -> float:
+    """Frequency of the vertical peak with the largest fastening strain-energy share."""
+    model = assemble(p)
+    res = hammer(model, "z", fmin_hz=1200.0, fmax_hz=4500.0, n_freq=220)
+    best = max(res.peaks, key=lambda pk: pk.energy_shares["fastening_clipped"] + pk.energy_shares["fastening_unclipped"])
+    return best.f_hz
+
+
+def test_removing_clips_lowers_the_rail_resonance():
+    base = TrackParameters()
+    f_all = _fastening_resonance_hz(_all_clipped(base))
+    f_rig = _fastening_resonance_hz(base)  # clips every 3-4 sleepers
+    assert f_rig < 0.9 * f_all, (f_rig, f_all)
+
+
+def test_full_track_resonance_energy_is_in_the_pads(default_model):
+    """The lowest vertical mode with strong drive-point participation at the sensor:
+    rail and sleepers move in phase on the pads, which hold most of the strain energy."""
+    m = default_model
+    b = hammer_vectors(m, "z", 75)
+    lam, phi = spla.eigsh(m.stiffness(), k=30, M=m.mass(), sigma=(2 * np.pi * 400.0) ** 2)
+    part = (b @ phi) ** 2
+    i = int(np.argmax(part))
+    x = phi[:, i].astype(complex)
+    shares = energy_shares(m, x)
+    assert 300 < np.sqrt(lam[i]) / (2 * np.pi) < 520
+    assert shares["pad"] > 0.6
+    assert shares["pad"] > 3 * (shares["fastening_clipped"] + shares["fastening_unclipped"])
+
+
+def test_condensed_frf_equals_full_solve(default_model):
+    m = default_model
+    b = hammer_vectors(m, "y", 75)
+    f = np.array([250.0, 1234.0, 6100.0])
+    cond = point_receptance(m, b, b, f)
+    full = np.array([b @ forced_response(m, b, fr) for fr in f])
+    assert np.allclose(cond, full, rtol=1e-9, atol=0)
+
+
+def test_craig_bampton_modes_match_full_model():
+    p = replace(TrackParameters(), layout=replace(Layout(), n_sleepers=40, sensor_sleeper=20, clipped_sleepers=(1, 5, 9, 20)))
+    m = assemble(replace(p, joints=replace(p.joints, arc_positions_from_sensor_m=(0.0625, 2.5625))))
+    lam_cb, _ = craig_bampton_modes(m, 1500.0)
+    lam_full, _ = eigen_slices(m, 1500.0)
+    assert len(lam_cb) == len(lam_full)
+    assert np.max(np.abs(np.sqrt(lam_cb / lam_full) - 1)) < 1e-4
+
+
+def test_joints_break_the_ring_comb(default_model):
+    """Soft joints change the vertical response near the sensor; a perfect ring does not
+    see them (check that the joints are live model features, not decoration)."""
+    base = TrackParameters()
+    stiff = replace(base, joints=replace(base.joints, bending_vertical_nm_per_rad=1e9, shear_vertical_n_per_m=1e11))
+    f = frequency_grid(450.0, 900.0, 40)
+    m_soft = default_model
+    m_stiff = assemble(stiff)
+    b1 = hammer_vectors(m_soft, "z", 75)
+    b2 = hammer_vectors(m_stiff, "z", 75)
+    r1 = np.abs(point_receptance(m_soft, b1, b1, f))
+    r2 = np.abs(point_receptance(m_stiff, b2, b2, f))
+    assert np.max(np.abs(np.log(r1 / r2))) > 0.05

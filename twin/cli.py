@@ -1,0 +1,216 @@
+"""The ``vtrack`` command line: thin shells over the solver's pure functions.
+
+Exit codes: 0 success, 2 bad input (one line on stderr naming the field or file),
+1 anything else. ``--json`` prints one JSON document on stdout and nothing else there;
+progress and logs go to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from twin.config import ConfigError, RigConfig, dump_config, load_config
+
+EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class BadInput(Exception):
+    """User input the command cannot use; the message is the one line printed."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # argparse's own errors: one line, exit 2
+        self.exit(EXIT_BAD_INPUT, f"vtrack: error: {message}\n")
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _model(cfg: RigConfig):  # type: ignore[no-untyped-def]
+    from solver_bridge.track_model import assemble
+
+    return assemble(cfg.track)
+
+
+def _check_band(cfg: RigConfig, fmin: float, fmax: float) -> None:
+    limit = cfg.track.mesh.max_frequency_hz
+    if not fmin > 0:
+        raise BadInput(f"--fmin must be > 0 Hz, got {fmin:g}")
+    if fmax > limit:
+        raise BadInput(f"--fmax {fmax:g} Hz is above the model's validity ({limit:g} Hz, track.mesh.max_frequency_hz)")
+    if fmin >= fmax:
+        raise BadInput(f"--fmin ({fmin:g} Hz) must be below --fmax ({fmax:g} Hz)")
+
+
+def cmd_hammer(args: argparse.Namespace) -> int:
+    from solver_bridge.frf import hammer
+
+    cfg = load_config(args.config)
+    n_sl = cfg.track.layout.n_sleepers
+    sleeper = cfg.track.layout.sensor_sleeper if args.sleeper is None else args.sleeper
+    if not 1 <= sleeper <= n_sl:
+        raise BadInput(f"--sleeper must be in 1..{n_sl}, got {sleeper}")
+    _check_band(cfg, args.fmin, args.fmax)
+    if not 10 <= args.points <= 100000:
+        raise BadInput(f"--points must be in 10..100000, got {args.points}")
+    t0 = time.perf_counter()
+    model = _model(cfg)
+    res = hammer(model, args.direction, sleeper, args.fmin, args.fmax, args.points)
+    _log(f"hammer {args.direction} at sleeper {sleeper}: {args.points} frequencies, {model.ndof} DOF, {time.perf_counter() - t0:.1f} s")
+    if args.plot:
+        _plot_frf(res, Path(args.plot))
+    if args.json:
+        print(json.dumps(res.as_dict()))
+    else:
+        print(f"{'f [Hz]':>9}  {'|A| [m/s2/N]':>12}  mode")
+        for p in res.peaks:
+            print(f"{p.f_hz:9.1f}  {p.mag:12.4g}  {p.mode}")
+    return EXIT_OK
+
+
+def _plot_frf(res: Any, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(9, 6), gridspec_kw={"height_ratios": [3, 1]})
+    a1.loglog(res.frequencies_hz, np.abs(res.accelerance), lw=1.0)
+    for p in res.peaks:
+        a1.plot(p.f_hz, p.mag, "v", color="C3", ms=4)
+    a1.set_ylabel("accelerance [(m/s$^2$)/N]")
+    a1.set_title(f"V-Track twin: {res.direction} hammer at sleeper {res.sleeper}")
+    a1.grid(True, which="both", alpha=0.3)
+    a2.semilogx(res.frequencies_hz, np.angle(res.accelerance), lw=0.8)
+    a2.set_ylabel("phase [rad]")
+    a2.set_xlabel("frequency [Hz]")
+    a2.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    try:
+        fig.savefig(path, dpi=120)
+    except OSError as exc:
+        raise BadInput(f"{path}: cannot write plot ({exc.strerror})") from None
+    finally:
+        plt.close(fig)
+
+
+def cmd_modes(args: argparse.Namespace) -> int:
+    from solver_bridge.modes import track_modes
+
+    cfg = load_config(args.config)
+    _check_band(cfg, 1.0, args.fmax)
+    t0 = time.perf_counter()
+    table = track_modes(_model(cfg), args.fmax, use_cache=not args.no_cache)
+    _log(f"{len(table.frequencies_hz)} modes up to {args.fmax:g} Hz in {time.perf_counter() - t0:.1f} s")
+    if args.json:
+        print(json.dumps({"fmax_hz": args.fmax, "modes": table.as_rows()}))
+    else:
+        print(f"{'#':>5} {'f [Hz]':>9} dir  {'pads':>5} {'fast':>5} {'slpr':>5} {'rail':>5}  mode")
+        for i, row in enumerate(table.as_rows()):
+            s = row["strain_energy_shares"]
+            fast = s["fastening_clipped"] + s["fastening_unclipped"]
+            print(
+                f"{i + 1:5d} {row['f_hz']:9.1f}  {row['direction']}  {s['pad']:5.2f} {fast:5.2f} {s['sleeper']:5.2f} "
+                f"{s['rail'] + s['joint']:5.2f}  {row['mode']}"
+            )
+    return EXIT_OK
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from solver_bridge.calibration import TargetError, calibrate, load_targets
+
+    cfg = load_config(args.config)
+    try:
+        targets = load_targets(args.target, args.direction)
+    except TargetError as exc:
+        raise BadInput(str(exc)) from None
+    out = Path(args.out)
+    if out.exists() and out.is_dir():
+        raise BadInput(f"{out}: is a directory, expected a .toml file path")
+    _log(f"calibrating {len(targets.peaks)} {args.direction} peaks from {args.target}")
+    res = calibrate(
+        cfg.track, targets, max_evaluations=args.max_evals, global_samples=args.global_samples, seed=args.seed,
+        progress=lambda n, rms: _log(f"  evaluation {n}: rms frequency error {100 * rms:.2f}%"),
+    )
+    from dataclasses import replace
+
+    new_cfg = replace(cfg, track=res.params)
+    summary = res.as_dict()
+    header = "# vtrack calibrate --target {} --direction {}\n# fitted: {}\n# peak errors [%]: {}\n".format(
+        args.target, args.direction,
+        ", ".join(f"{k} = {v:.6g}" for k, v in res.fitted.items()),
+        ", ".join(f"{r['name']} {r['error_pct']:+.2f}" for r in res.rows() if r["error_pct"] is not None),
+    )
+    try:
+        out.write_text(header + dump_config(new_cfg))
+    except OSError as exc:
+        raise BadInput(f"{out}: cannot write ({exc.strerror})") from None
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        for k, v in res.fitted.items():
+            print(f"{k:40s} {res.initial[k]:12.5g} -> {v:12.5g}")
+        for r in res.rows():
+            mh = f"{r['model_hz']:8.1f}" if r["model_hz"] else "     n/a"
+            ep = f"{r['error_pct']:+6.2f}%" if r["error_pct"] is not None else "    n/a"
+            print(f"{r['name']:5s} {r['target_hz']:8.1f} {mh} {ep}  {'ok ' if r['kind_matches'] else 'MISMATCH'}  {r['model_mode']}")
+        print(f"max |error| {summary['max_abs_error_pct']:.2f}%  mean |error| {summary['mean_abs_error_pct']:.2f}%  -> {out}")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="vtrack", description="Digital twin of the TU Delft V-Track test rig.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    h = sub.add_parser("hammer", help="virtual hammer test: accelerance FRF and its peaks")
+    h.add_argument("--direction", choices=["x", "y", "z"], required=True)
+    h.add_argument("--sleeper", type=int, default=None, help="sleeper number 1..N (default: the sensor sleeper, 75)")
+    h.add_argument("--fmin", type=float, default=100.0, help="Hz (default 100)")
+    h.add_argument("--fmax", type=float, default=10000.0, help="Hz (default 10000)")
+    h.add_argument("--points", type=int, default=1000, help="log-spaced frequencies (default 1000)")
+    h.add_argument("--config", default=None, help="rig TOML file or preset name (calibrated)")
+    h.add_argument("--json", action="store_true")
+    h.add_argument("--plot", default=None, metavar="F.png")
+    h.set_defaults(func=cmd_hammer)
+
+    m = sub.add_parser("modes", help="eigenmodes of the track")
+    m.add_argument("--fmax", type=float, default=10000.0)
+    m.add_argument("--config", default=None)
+    m.add_argument("--json", action="store_true")
+    m.add_argument("--no-cache", action="store_true", help="recompute even if cached")
+    m.set_defaults(func=cmd_modes)
+
+    c = sub.add_parser("calibrate", help="fit track parameters to measured hammer-test peaks or an FRF")
+    c.add_argument("--target", required=True, help="peak list (.json) or FRF (.csv: frequency, magnitude[, phase])")
+    c.add_argument("--out", required=True, help="calibrated rig TOML to write")
+    c.add_argument("--direction", choices=["x", "y", "z"], default="z")
+    c.add_argument("--config", default=None, help="starting configuration")
+    c.add_argument("--max-evals", type=int, default=80)
+    c.add_argument("--global-samples", type=int, default=0, help="Sobol samples scanned before the local fit")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--json", action="store_true")
+    c.set_defaults(func=cmd_calibrate)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (BadInput, ConfigError) as exc:
+        print(f"vtrack: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        return EXIT_FAIL
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

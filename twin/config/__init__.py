@@ -1,0 +1,112 @@
+"""Rig configuration: TOML file -> validated, typed, SI-unit configuration.
+
+Defaults equal the published rig (Zhang et al. 2024; BRIEF section 3), carried by the
+package itself. A config file only lists what differs from them. Unknown fields, wrong
+types and out-of-range values raise :class:`ConfigError` naming the file and the
+dotted field, which the CLI turns into a one-line message and exit code 2.
+
+Example ``rig.toml``::
+
+    [track.fastening.clipped]
+    k_z_n_per_m = 3.2e8
+
+    [track.layout]
+    clipped_sleepers = [3, 6, 10, 13]
+
+    [condition]
+    preload_n = 4500.0
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import tomli_w
+
+from solver_bridge.schema import ParameterError, from_mapping, param, to_mapping, validate
+from solver_bridge.track_parameters import TrackParameters
+
+__all__ = ["ConfigError", "OperatingCondition", "WheelAssembly", "RigConfig", "load_config", "dump_config", "PRESETS"]
+
+
+class ConfigError(ValueError):
+    """A configuration file is unreadable or holds a bad field (message names both)."""
+
+
+@dataclass(frozen=True)
+class OperatingCondition:
+    """The rig's test condition (nominal: BRIEF section 1)."""
+
+    preload_n: float = param(4500.0, unit="N", lo=0.0, hi=7500.0, doc="vertical wheel preload")
+    speed_m_per_s: float = param(13.0 / 3.6, unit="m/s", lo=0.0, hi=40.0 / 3.6, doc="rolling speed, up to 40 km/h")
+    angle_of_attack_rad: float = param(
+        0.002, unit="rad", lo=-math.radians(2.0), hi=math.radians(2.0), doc="about the vertical axis, within +-2 degrees"
+    )
+    braking_torque_nm: float = param(23.0, unit="N m", lo=-200.0, hi=200.0, doc="positive brakes, negative drives")
+    friction_coefficient: float = param(0.35, lo=0.0, hi=1.0)
+
+
+@dataclass(frozen=True)
+class WheelAssembly:
+    """Wheel, axle box and guiding block on the primary suspension."""
+
+    wheel_diameter_m: float = param(0.130, unit="m", lo=0.05, hi=0.5)
+    suspension_stiffness_n_per_m: float = param(230e3, unit="N/m", lo=0.0, hi=1e9, lo_open=True)
+    suspension_damping_ns_per_m: float = param(100.0, unit="N s/m", lo=0.0, hi=1e6)
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    """The whole rig: name, track model, wheel assemblies and operating condition."""
+
+    rig_name: str = "vtrack1"
+    track: TrackParameters = field(default_factory=TrackParameters)
+    wheel: WheelAssembly = field(default_factory=WheelAssembly)
+    condition: OperatingCondition = field(default_factory=OperatingCondition)
+
+
+# Configurations shipped with the package, usable as ``--config NAME``.
+PRESETS = {"calibrated": "calibrated.toml"}
+
+
+def _preset_path(name: str) -> Path | None:
+    if name not in PRESETS:
+        return None
+    return Path(str(resources.files("twin.config").joinpath(PRESETS[name])))
+
+
+def load_config(path: str | Path | None = None) -> RigConfig:
+    """Load and validate a rig configuration; ``None`` gives the published defaults.
+
+    ``path`` may also name a preset shipped with the package (``calibrated``).
+    """
+    if path is None:
+        cfg = RigConfig()
+        validate(cfg)
+        return cfg
+    p = Path(path)
+    if not p.exists() and (pre := _preset_path(str(path))) is not None:
+        p = pre
+    try:
+        data = tomllib.loads(p.read_text())
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read config ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{p}: not a text (TOML) file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: invalid TOML ({exc})") from None
+    try:
+        cfg = from_mapping(RigConfig, data)
+        validate(cfg)
+    except ParameterError as exc:
+        raise ConfigError(f"{p}: {exc.field}: {exc.reason}") from None
+    return cfg
+
+
+def dump_config(cfg: RigConfig) -> str:
+    """The full configuration as TOML (every field, SI units in the field names)."""
+    return tomli_w.dumps(to_mapping(cfg))
