@@ -35,6 +35,10 @@ from solver_bridge.track_parameters import TrackParameters
 KIND_MISMATCH_COST = math.log(1.10)
 
 
+class _BudgetSpent(Exception):
+    """The fit used its evaluation budget; the best point so far is the result."""
+
+
 class TargetError(ValueError):
     """A calibration target file is unreadable or malformed (message names the file)."""
 
@@ -123,29 +127,45 @@ def load_targets(path: str | Path, direction: str = "z") -> Targets:
         text = p.read_text()
     except OSError as exc:
         raise _fail(p, f"cannot read target file ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise _fail(p, "not a text file (expected JSON or CSV)") from None
     if p.suffix.lower() == ".json":
         try:
             doc = json.loads(text)
         except json.JSONDecodeError as exc:
             raise _fail(p, f"not valid JSON ({exc.msg} at line {exc.lineno})") from None
-        items: list[Target] = []
-        key = {"z": "hammer_vertical_measured_peaks", "y": "hammer_lateral_measured_peaks", "x": "hammer_longitudinal_measured_peaks"}[direction]
-        if isinstance(doc, dict) and key in doc:
-            for name, v in doc[key].items():
-                items.append(Target(float(v["f"]), name, str(v.get("mode", ""))))
-        elif isinstance(doc, dict) and isinstance(doc.get("peaks"), list):
-            for i, v in enumerate(doc["peaks"]):
-                if not isinstance(v, dict) or "f_hz" not in v:
-                    raise _fail(p, f"peaks[{i}] has no f_hz")
-                items.append(Target(float(v["f_hz"]), str(v.get("name", f"P{i + 1}")), str(v.get("mode", ""))))
-        else:
-            raise _fail(p, f"no 'peaks' list and no '{key}' table")
-        if not items:
-            raise _fail(p, "no target peaks")
+        try:
+            items = _json_targets(doc, direction, p)
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            if isinstance(exc, TargetError):
+                raise
+            raise _fail(p, f"malformed peak entry ({exc!r})") from None
         for t in items:
             if not (math.isfinite(t.f_hz) and t.f_hz > 0):
                 raise _fail(p, f"peak {t.name}: frequency must be positive and finite")
         return Targets(direction, tuple(sorted(items, key=lambda t: t.f_hz)), str(p))
+    return _csv_targets(text, direction, p)
+
+
+def _json_targets(doc: Any, direction: str, p: Path) -> list[Target]:
+    items: list[Target] = []
+    key = {"z": "hammer_vertical_measured_peaks", "y": "hammer_lateral_measured_peaks", "x": "hammer_longitudinal_measured_peaks"}[direction]
+    if isinstance(doc, dict) and key in doc:
+        for name, v in doc[key].items():
+            items.append(Target(float(v["f"]), name, str(v.get("mode", ""))))
+    elif isinstance(doc, dict) and isinstance(doc.get("peaks"), list):
+        for i, v in enumerate(doc["peaks"]):
+            if not isinstance(v, dict) or "f_hz" not in v:
+                raise _fail(p, f"peaks[{i}] has no f_hz")
+            items.append(Target(float(v["f_hz"]), str(v.get("name", f"P{i + 1}")), str(v.get("mode", ""))))
+    else:
+        raise _fail(p, f"no 'peaks' list and no '{key}' table")
+    if not items:
+        raise _fail(p, "no target peaks")
+    return items
+
+
+def _csv_targets(text: str, direction: str, p: Path) -> Targets:
     rows: list[tuple[float, float]] = []
     for i, row in enumerate(csv.reader(text.splitlines())):
         if not row or row[0].strip().startswith("#"):
@@ -289,6 +309,8 @@ def calibrate(
 
     Parameters move in normalised log coordinates within their bounds; residuals are
     the log frequency errors of the matched peaks plus the mode-kind mismatch costs.
+    ``max_evaluations`` counts every model evaluation of the local fit (finite-difference
+    Jacobians included); the best point seen is returned.
     Peak matching makes the objective piecewise smooth, so ``global_samples`` > 0 first
     scans a scrambled Sobol design of the box and starts the local fit from its best
     point (the starting configuration competes too).
@@ -304,6 +326,7 @@ def calibrate(
     x0 = np.clip(x0, lo, hi)
     u0 = np.log(x0 / lo) / np.log(hi / lo)
     history: list[float] = []
+    best: list[Any] = [float("inf"), u0]
     cache: dict[bytes, tuple[np.ndarray, list[tuple[Peak | None, bool]]]] = {}
 
     def build(u: np.ndarray) -> TrackParameters:
@@ -317,6 +340,8 @@ def calibrate(
         key = np.round(u, 12).tobytes()
         if key in cache:
             return cache[key]
+        if len(history) >= max_evaluations:
+            raise _BudgetSpent
         peaks = model_peaks(build(u), targets.direction, fmin, fmax, n_freq)
         matches = match_peaks(targets.peaks, peaks, span)
         res = []
@@ -325,6 +350,8 @@ def calibrate(
             res.append(0.0 if ok else KIND_MISMATCH_COST)
         r = np.asarray(res)
         history.append(float(r @ r))
+        if history[-1] < best[0]:
+            best[0], best[1] = history[-1], np.array(u, dtype=float)
         if progress:
             progress(len(history), float(np.sqrt(np.mean(r[0::2] ** 2))))
         cache[key] = (r, matches)
@@ -335,10 +362,15 @@ def calibrate(
 
         design = qmc.Sobol(len(fit), scramble=True, seed=seed).random(global_samples)
         cands = [u0] + list(design)
-        scores = [float(np.sum(evaluate(u)[0] ** 2)) for u in cands]
-        u0 = cands[int(np.argmin(scores))]
-    sol = least_squares(lambda u: evaluate(u)[0], u0, bounds=(0.0, 1.0), diff_step=0.02, max_nfev=max_evaluations, x_scale=1.0)
-    best_u = sol.x
+        for u in cands:
+            evaluate(u)
+        u0 = best[1]
+    max_evaluations += global_samples + 1
+    try:
+        least_squares(lambda u: evaluate(u)[0], u0, bounds=(0.0, 1.0), diff_step=0.02, x_scale=1.0)
+    except _BudgetSpent:
+        pass
+    best_u = best[1]
     _, matches = evaluate(best_u)
     fitted_params = build(best_u)
     return CalibrationResult(

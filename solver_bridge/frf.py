@@ -196,28 +196,31 @@ def kinetic_shares(model: TrackModel, x: NDArray[np.complex128]) -> dict[str, fl
     return {k: v / tot for k, v in out.items()}
 
 
-def dominant_wavelength(arc_m: NDArray[np.float64], u: NDArray[np.complex128], circumference_m: float) -> float | None:
-    """Dominant wavelength (m) of a field along the ring, from its ring harmonics.
+def dominant_wavelengths(arc_m: NDArray[np.float64], u: NDArray[np.complex128], circumference_m: float) -> list[float | None]:
+    """Dominant wavelength (m) of fields along the ring, from their ring harmonics.
 
-    Harmonics n and -n are summed (standing and travelling waves alike); n = 0 means
-    no wavelength (the whole rail moves together), returned as None.
+    ``u`` is (n_points,) or (n_points, n_fields). Harmonics n and -n are summed
+    (standing and travelling waves alike); n = 0 means no wavelength (the whole rail
+    moves together), returned as None.
     """
+    u2 = u.reshape(u.shape[0], -1)
     order = np.argsort(arc_m)
     s = arc_m[order]
-    v = u[order]
+    v = u2[order]
     ds = np.diff(np.concatenate([s, [s[0] + circumference_m]]))
     w = 0.5 * (ds + np.roll(ds, 1))
-    n_max = max(1, len(s) // 2)
-    n = np.arange(0, n_max + 1)
+    n = np.arange(0, max(1, len(s) // 2) + 1)
     ph = np.exp(-2j * np.pi * np.outer(n, s) / circumference_m)
-    cp = ph @ (w * v)
-    cm = np.conj(ph) @ (w * v)
-    power = np.abs(cp) ** 2 + np.abs(cm) ** 2
+    wv = w[:, None] * v
+    power = np.abs(ph @ wv) ** 2 + np.abs(np.conj(ph) @ wv) ** 2
     power[0] *= 0.5
-    k = int(np.argmax(power))
-    if k == 0:
-        return None
-    return circumference_m / k
+    k = np.argmax(power, axis=0)
+    return [None if kk == 0 else circumference_m / int(kk) for kk in k]
+
+
+def dominant_wavelength(arc_m: NDArray[np.float64], u: NDArray[np.complex128], circumference_m: float) -> float | None:
+    """Dominant wavelength (m) of one field along the ring (see :func:`dominant_wavelengths`)."""
+    return dominant_wavelengths(arc_m, u, circumference_m)[0]
 
 
 def classify_mode(

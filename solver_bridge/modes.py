@@ -5,9 +5,9 @@ ring modes, and each of the 100 sleepers has its own). Two solvers:
 
 * :func:`craig_bampton_modes` (default): each sleeper, with its pads and fastening, is
   reduced to its six interface constraint modes at the rail node plus its
-  fixed-interface modes below ``3 * fmax`` (Craig-Bampton). The reduced problem
-  (rail DOFs + a few per sleeper) is solved densely with LAPACK's MRRR, which returns
-  thousands of eigenpairs in seconds. Below fmax the error is far below 0.1 %
+  fixed-interface modes below ``2 * fmax`` (Craig-Bampton). The reduced problem
+  (rail DOFs + a few per sleeper) is solved densely (LAPACK divide and conquer), which
+  returns thousands of eigenpairs in well under a minute. Below fmax the error is far below 0.1 %
   (tested against the full model).
 * :func:`eigen_slices`: the full model by shift-invert Lanczos (ARPACK) over
   consecutive spectrum slices: each slice holds every eigenvalue within its reach.
@@ -29,7 +29,7 @@ import numpy as np
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
-from solver_bridge.frf import classify_mode, dominant_wavelength
+from solver_bridge.frf import classify_mode, dominant_wavelengths
 from solver_bridge.schema import to_mapping
 from solver_bridge.track_model import ALL_PARTS, STEEL_PARTS, TrackModel
 from solver_bridge.track_parameters import TrackParameters
@@ -91,7 +91,7 @@ def eigen_slices(model: TrackModel, fmax_hz: float, k: int = _SLICE_K) -> tuple[
 
 
 def craig_bampton_modes(
-    model: TrackModel, fmax_hz: float, cutoff_factor: float = 3.0
+    model: TrackModel, fmax_hz: float, cutoff_factor: float = 2.0
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """All eigenpairs below ``fmax_hz`` via Craig-Bampton reduction of the sleepers.
 
@@ -137,13 +137,17 @@ def craig_bampton_modes(
     mr = (T.T @ M @ T).toarray()
     kr = 0.5 * (kr + kr.T)
     mr = 0.5 * (mr + mr.T)
-    # standard form with the Cholesky factor of M, then MRRR on the eigenvalue window
+    # standard form with the Cholesky factor of M
     L = sla.cholesky(mr, lower=True, overwrite_a=True, check_finite=False)
     a = sla.solve_triangular(L, kr, lower=True, overwrite_b=True, check_finite=False)
     a = sla.solve_triangular(L, a.T, lower=True, overwrite_b=True, check_finite=False)
     a = 0.5 * (a + a.T)
     lam_max = (2 * np.pi * fmax_hz) ** 2
-    lam, y = sla.eigh(a, subset_by_value=(-np.inf, lam_max), driver="evr", overwrite_a=True, check_finite=False)
+    # divide and conquer on the whole spectrum is faster here than MRRR on a window:
+    # the reduced problem is only a few times larger than the number of modes wanted
+    lam, y = sla.eigh(a, driver="evd", overwrite_a=True, check_finite=False)
+    keep = lam <= lam_max
+    lam, y = lam[keep], y[:, keep]
     q = sla.solve_triangular(L, y, lower=True, trans="T", overwrite_b=True, check_finite=False)
     return lam, np.asarray(T @ q)
 
@@ -215,12 +219,16 @@ def mode_table(model: TrackModel, lam: NDArray[np.float64], phi: NDArray[np.floa
     names = np.array(["x", "y", "z"])
     direction = list(names[np.argmax(np.vstack([comp_kin[n] for n in names]), axis=0)])
     span = model.mesh.circumference_m / model.params.layout.n_sleepers
-    wl: list[float | None] = []
+    wl: list[float | None] = [None] * lam.size
+    for comp, name in ((0, "x"), (1, "y"), (2, "z")):
+        idx = [i for i in range(lam.size) if direction[i] == name]
+        if idx:
+            u = phi[np.ix_(model.rail_dofs(comp), idx)].astype(complex)
+            for i, lw in zip(idx, dominant_wavelengths(model.mesh.rail_arc_m, u, model.mesh.circumference_m)):
+                wl[i] = lw
     labels = []
     for i in range(lam.size):
-        comp = {"x": 0, "y": 1, "z": 2}[direction[i]]
-        lw = dominant_wavelength(model.mesh.rail_arc_m, phi[model.rail_dofs(comp), i].astype(complex), model.mesh.circumference_m)
-        wl.append(lw)
+        lw = wl[i]
         labels.append(
             classify_mode(
                 direction[i],

@@ -1,0 +1,106 @@
+"""Calibration: target files, peak pairing, and recovering known parameters."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from solver_bridge.calibration import (
+    FitParameter,
+    Target,
+    TargetError,
+    Targets,
+    calibrate,
+    load_targets,
+    match_peaks,
+    model_peaks,
+)
+from solver_bridge.frf import Peak
+from solver_bridge.track_parameters import TrackParameters
+from twin.config import load_config
+
+
+def _peak(f: float, mode: str, lam: float | None = None) -> Peak:
+    return Peak(f, 1.0, mode, {}, lam)
+
+
+def test_reference_peak_list_loads(reference, tmp_path):
+    from conftest import REFERENCE
+
+    t = load_targets(REFERENCE, "z")
+    assert [p.name for p in t.peaks] == ["T1z", "T2z", "T3z", "T4z", "T5z", "T6z"]
+    assert [p.f_hz for p in t.peaks] == [reference["hammer_vertical_measured_peaks"][k]["f"] for k in ("T1z", "T2z", "T3z", "T4z", "T5z", "T6z")]
+
+
+def test_frf_csv_targets_are_its_peaks(tmp_path):
+    f = np.geomspace(100, 8000, 800)
+    mag = 1.0 / np.abs(1 - (f / 500.0) ** 2 + 0.05j * f / 500.0) + 0.5 / np.abs(1 - (f / 3000.0) ** 2 + 0.05j * f / 3000.0)
+    p = tmp_path / "frf.csv"
+    p.write_text("frequency_hz,magnitude\n" + "\n".join(f"{a},{b}" for a, b in zip(f, mag)))
+    t = load_targets(p)
+    assert len(t.peaks) == 2
+    assert abs(t.peaks[0].f_hz / 500 - 1) < 0.01 and abs(t.peaks[1].f_hz / 3000 - 1) < 0.01
+
+
+@pytest.mark.parametrize(
+    "name, text",
+    [("a.json", "{"), ("b.json", '{"peaks": [{"f": 1}]}'), ("c.csv", "1,2\n"), ("d.csv", "100,1\n200,nan\n300,1\n400,1\n500,1\n"),
+     ("e.json", '{"peaks": [{"f_hz": -5}]}')],
+)
+def test_malformed_targets_name_the_file(tmp_path, name, text):
+    p = tmp_path / name
+    p.write_text(text)
+    with pytest.raises(TargetError, match=name):
+        load_targets(p)
+
+
+def test_pairing_prefers_the_right_kind_of_mode_over_the_nearest():
+    targets = (Target(410, "T1", "full-track vertical resonance"), Target(1100, "T3", "sleeper first vertical bending"))
+    peaks = [_peak(400, "full-track vertical resonance"), _peak(1090, "rail vertical bending"), _peak(1180, "sleeper vertical bending")]
+    m = match_peaks(targets, peaks, 0.125)
+    assert m[0][0].f_hz == 400 and m[1][0].f_hz == 1180 and all(ok for _, ok in m)
+
+
+def test_pairing_keeps_frequency_order():
+    targets = (Target(500), Target(600))
+    m = match_peaks(targets, [_peak(590, ""), _peak(700, "")], 0.125)
+    assert [pk.f_hz for pk, _ in m] == [590, 700]
+
+
+def test_calibration_recovers_a_known_pad_stiffness():
+    """Synthetic measurement: the model with the pads 15% stiffer. Fitting the pad
+    stiffness alone from the default must recover it (a local fit: the start lies within
+    the basin of the right peak, as a calibration from published values does)."""
+    truth = TrackParameters()
+    truth = replace(truth, pad=replace(truth.pad, spring=replace(truth.pad.spring, k_z_n_per_m=17e6 * 1.15)))
+    measured = [pk for pk in model_peaks(truth, "z", 250, 1500, 200) if pk.mode.startswith("full-track")][:1]
+    targets = Targets("z", tuple(Target(pk.f_hz, "T1", "full-track vertical resonance") for pk in measured), "synthetic")
+    fit = (FitParameter("pad.spring.k_z_n_per_m", 5e6, 6e7, "N/m", "T1"),)
+    res = calibrate(TrackParameters(), targets, fit=fit, max_evaluations=25, n_freq=200)
+    assert abs(res.fitted["pad.spring.k_z_n_per_m"] / (17e6 * 1.15) - 1) < 0.05
+    assert abs(res.rows()[0]["error_pct"]) < 0.5
+
+
+def test_shipped_calibrated_config_meets_vertical_targets(reference):
+    """The calibrated preset (written by ``vtrack calibrate``): every T1z..T6z within 5%,
+    mean absolute error at most 3%."""
+    cfg = load_config("calibrated")
+    peaks = model_peaks(cfg.track, "z", 200.0, 8000.0, 600)
+    ref = reference["hammer_vertical_measured_peaks"]
+    targets = tuple(Target(float(v["f"]), k, v["mode"]) for k, v in ref.items())
+    matches = match_peaks(targets, peaks, cfg.track.layout.circumference_m / cfg.track.layout.n_sleepers)
+    errs = np.array([abs(pk.f_hz / t.f_hz - 1) for t, (pk, _) in zip(targets, matches)])
+    assert np.all(errs < 0.05), dict(zip(ref, np.round(100 * errs, 2)))
+    assert errs.mean() <= 0.03
+
+
+@pytest.mark.slow
+def test_calibration_from_published_parameters_reaches_targets():
+    from conftest import REFERENCE
+
+    res = calibrate(TrackParameters(), load_targets(REFERENCE, "z"), max_evaluations=60, global_samples=64)
+    d = res.as_dict()
+    assert d["max_abs_error_pct"] < 5 and d["mean_abs_error_pct"] <= 3
