@@ -19,7 +19,7 @@ import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 from scipy.signal import find_peaks
 
-from solver_bridge.substructure import CondensedRail
+from solver_bridge.substructure import CondensedRail, on_shared_pattern
 from solver_bridge.track_model import ALL_PARTS, STEEL_PARTS, TrackModel
 
 DIRECTIONS = {"x": np.array([1.0, 0.0, 0.0]), "y": np.array([0.0, 1.0, 0.0]), "z": np.array([0.0, 0.0, 1.0])}
@@ -33,22 +33,10 @@ class _SharedPattern:
 
     def __init__(self, model: TrackModel) -> None:
         mats = [model.steel_stiffness(), model.resilient_stiffness(), model.damping(), model.mass()]
-        pattern = sum((abs(m) for m in mats), sp.csc_matrix((model.ndof, model.ndof))).tocsc()
-        pattern.sort_indices()
+        pattern, self.data = on_shared_pattern(mats)
         self.indices = pattern.indices
         self.indptr = pattern.indptr
         self.n = model.ndof
-        cols = np.repeat(np.arange(self.n), np.diff(pattern.indptr))
-        keys = cols.astype(np.int64) * self.n + pattern.indices
-        self.data = []
-        for m in mats:
-            m = m.tocsc()
-            m.sum_duplicates()
-            m.sort_indices()
-            mc = np.repeat(np.arange(self.n), np.diff(m.indptr)).astype(np.int64) * self.n + m.indices
-            d = np.zeros(keys.size)
-            d[np.searchsorted(keys, mc)] = m.data
-            self.data.append(d)
         self.eta = model.params.material.loss_factor
 
     def dynamic_stiffness(self, omega: float) -> sp.csc_matrix:

@@ -22,6 +22,33 @@ from numpy.typing import NDArray
 from solver_bridge.track_model import DOF_PER_NODE, TrackModel, node_dofs
 
 
+def on_shared_pattern(
+    mats: list[sp.spmatrix], extra: sp.spmatrix | None = None
+) -> tuple[sp.csc_matrix, list[NDArray[np.float64]]]:
+    """Lay several sparse matrices on the union of their sparsity patterns (plus
+    ``extra``'s), so any linear combination is a vector operation on data arrays.
+
+    Returns the sorted CSC pattern and one data array per matrix, aligned with it.
+    """
+    n = mats[0].shape[0]
+    pattern = sum((abs(m) for m in mats), sp.csc_matrix((n, n)))
+    if extra is not None:
+        pattern = pattern + abs(extra)
+    pattern = pattern.tocsc()
+    pattern.sort_indices()
+    keys = np.repeat(np.arange(n), np.diff(pattern.indptr)).astype(np.int64) * n + pattern.indices
+    data = []
+    for m in mats:
+        m = sp.csc_matrix(m)
+        m.sum_duplicates()
+        m.sort_indices()
+        mk = np.repeat(np.arange(n), np.diff(m.indptr)).astype(np.int64) * n + m.indices
+        d = np.zeros(keys.size)
+        d[np.searchsorted(keys, mk)] = m.data
+        data.append(d)
+    return pattern, data
+
+
 class CondensedRail:
     """Rail-only dynamic stiffness of a :class:`TrackModel` at any frequency."""
 
@@ -39,19 +66,9 @@ class CondensedRail:
              (np.repeat(seats.reshape(-1, 6), 6, axis=1).ravel(), np.tile(seats.reshape(-1, 6), (1, 6)).ravel())),
             shape=(n_r, n_r),
         )
-        pattern = (sum((abs(m) for m in rr), sp.csc_matrix((n_r, n_r))) + blocks).tocsc()
-        pattern.sort_indices()
+        pattern, self.rr_data = on_shared_pattern(rr, blocks)
         self.indices, self.indptr = pattern.indices, pattern.indptr
-        cols = np.repeat(np.arange(n_r), np.diff(pattern.indptr)).astype(np.int64)
-        keys = cols * n_r + pattern.indices
-        self.rr_data = []
-        for m in rr:
-            m.sum_duplicates()
-            m.sort_indices()
-            mk = np.repeat(np.arange(n_r), np.diff(m.indptr)).astype(np.int64) * n_r + m.indices
-            d = np.zeros(keys.size)
-            d[np.searchsorted(keys, mk)] = m.data
-            self.rr_data.append(d)
+        keys = np.repeat(np.arange(n_r), np.diff(pattern.indptr)).astype(np.int64) * n_r + pattern.indices
 
         # one group per distinct sleeper subsystem; positions of each seat's 6x6 block
         dense = [m.tocsr() for m in mats]

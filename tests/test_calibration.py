@@ -20,7 +20,6 @@ from solver_bridge.calibration import (
 )
 from solver_bridge.frf import Peak
 from solver_bridge.track_parameters import TrackParameters
-from twin.config import load_config
 
 
 def _peak(f: float, mode: str, lam: float | None = None) -> Peak:
@@ -82,19 +81,6 @@ def test_calibration_recovers_a_known_pad_stiffness():
     res = calibrate(TrackParameters(), targets, fit=fit, max_evaluations=25, n_freq=200)
     assert abs(res.fitted["pad.spring.k_z_n_per_m"] / (17e6 * 1.15) - 1) < 0.05
     assert abs(res.rows()[0]["error_pct"]) < 0.5
-
-
-def test_shipped_calibrated_config_meets_vertical_targets(reference):
-    """The calibrated preset (written by ``vtrack calibrate``): every T1z..T6z within 5%,
-    mean absolute error at most 3%."""
-    cfg = load_config("calibrated")
-    peaks = model_peaks(cfg.track, "z", 200.0, 8000.0, 600)
-    ref = reference["hammer_vertical_measured_peaks"]
-    targets = tuple(Target(float(v["f"]), k, v["mode"]) for k, v in ref.items())
-    matches = match_peaks(targets, peaks, cfg.track.layout.circumference_m / cfg.track.layout.n_sleepers)
-    errs = np.array([abs(pk.f_hz / t.f_hz - 1) for t, (pk, _) in zip(targets, matches)])
-    assert np.all(errs < 0.05), dict(zip(ref, np.round(100 * errs, 2)))
-    assert errs.mean() <= 0.03
 
 
 @pytest.mark.slow

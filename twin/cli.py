@@ -176,7 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
     h.add_argument("--fmin", type=float, default=100.0, help="Hz (default 100)")
     h.add_argument("--fmax", type=float, default=10000.0, help="Hz (default 10000)")
     h.add_argument("--points", type=int, default=1000, help="log-spaced frequencies (default 1000)")
-    h.add_argument("--config", default=None, help="rig TOML file or preset name (calibrated)")
+    h.add_argument("--config", default=None, help="rig TOML file")
     h.add_argument("--json", action="store_true")
     h.add_argument("--plot", default=None, metavar="F.png")
     h.set_defaults(func=cmd_hammer)

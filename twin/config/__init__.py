@@ -69,8 +69,9 @@ class RigConfig:
     condition: OperatingCondition = field(default_factory=OperatingCondition)
 
 
-# Configurations shipped with the package, usable as ``--config NAME``.
-PRESETS = {"calibrated": "calibrated.toml"}
+# Configurations shipped with the package, usable as ``--config NAME`` (none yet: the
+# vertical calibration does not meet its targets with physically admissible values).
+PRESETS: dict[str, str] = {}
 
 
 def _preset_path(name: str) -> Path | None:
@@ -82,7 +83,7 @@ def _preset_path(name: str) -> Path | None:
 def load_config(path: str | Path | None = None) -> RigConfig:
     """Load and validate a rig configuration; ``None`` gives the published defaults.
 
-    ``path`` may also name a preset shipped with the package (``calibrated``).
+    ``path`` may also name a preset shipped with the package (see ``PRESETS``).
     """
     if path is None:
         cfg = RigConfig()
