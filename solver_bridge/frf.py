@@ -174,7 +174,6 @@ def kinetic_shares(model: TrackModel, x: NDArray[np.complex128]) -> dict[str, fl
     for p in STEEL_PARTS:
         out[p] = float(np.real(np.vdot(x, model.M[p] @ x)))
         tot += out[p]
-    n_rail = model.mesh.n_rail_nodes
     for comp, name in ((0, "rail_x"), (1, "rail_y"), (2, "rail_z"), (3, "rail_torsion")):
         xc = np.zeros_like(x)
         d = model.rail_dofs(comp)

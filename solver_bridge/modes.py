@@ -63,7 +63,6 @@ def eigen_slices(model: TrackModel, fmax_hz: float, k: int = _SLICE_K) -> tuple[
     vecs: list[NDArray[np.float64]] = []
     covered = 0.0  # every eigenvalue below this is collected
     sigma = 0.0
-    half_width = None
     while covered < lam_max:
         lam, phi = spla.eigsh(K, k=k, M=M, sigma=sigma, which="LM")
         order = np.argsort(lam)
@@ -75,14 +74,11 @@ def eigen_slices(model: TrackModel, fmax_hz: float, k: int = _SLICE_K) -> tuple[
             sigma = 0.5 * (covered + sigma)
             continue
         top = high - 1e-7 * reach  # boundary eigenvalues may be split: take them next time
-        keep = (lam > covered) & (lam < top) if covered > 0 else lam < top
-        if covered == 0 and sigma == 0.0:
-            keep = lam < top
+        keep = (lam > covered) & (lam < top)
         vals.append(lam[keep])
         vecs.append(phi[:, keep])
         covered = top
-        half_width = 0.5 * (lam[-1] - lam[0]) if half_width is None else 0.5 * (lam[-1] - lam[0])
-        sigma = covered + 0.9 * half_width
+        sigma = covered + 0.45 * (lam[-1] - lam[0])
     lam = np.concatenate(vals)
     phi = np.hstack(vecs)
     sel = lam <= lam_max
