@@ -45,13 +45,24 @@ class TargetError(ValueError):
 
 @dataclass(frozen=True)
 class FitParameter:
-    """One fitted parameter: dotted path into :class:`TrackParameters` and its bounds."""
+    """One fitted parameter: dotted path into :class:`TrackParameters` and its bounds.
+
+    With ``relative_to`` set, the fitted coordinate is the ratio of this field to the
+    field at that path (bounds are bounds of the ratio), applied after the absolute
+    parameters: that is how "an unclipped seat is never stiffer than a clipped one"
+    is a bound rather than a hope.
+    """
 
     path: str
     lo: float
     hi: float
     unit: str
     why: str
+    relative_to: str | None = None
+
+    def read(self, record: Any) -> float:
+        v = get_path(record, self.path)
+        return v / get_path(record, self.relative_to) if self.relative_to else v
 
 
 # The fitted set for vertical hammer tests. Each entry mainly moves one peak, which is
@@ -59,22 +70,24 @@ class FitParameter:
 VERTICAL_FIT: tuple[FitParameter, ...] = (
     FitParameter("pad.spring.k_z_n_per_m", 4e6, 8e7, "N/m", "full-track resonance (T1)"),
     FitParameter("fastening.clipped.k_z_n_per_m", 5e7, 2e9, "N/m", "rail on fastening (T4)"),
-    FitParameter("fastening.unclipped.k_z_n_per_m", 2e6, 5e8, "N/m", "unclipped-seat treatment (T4, T5)"),
+    FitParameter("fastening.unclipped.k_z_n_per_m", 0.01, 1.0, "-", "unclipped-seat treatment (T4, T5), as a share of the clipped seat", "fastening.clipped.k_z_n_per_m"),
     FitParameter("rail.shear_coeff_vertical", 0.15, 0.8, "-", "pinned-pinned, set by shear at a 2-span wavelength (T6)"),
     FitParameter("sleeper.height_m", 0.012, 0.05, "m", "sleeper bending (T3); sleeper geometry is not published"),
+    FitParameter("sleeper.width_m", 0.015, 0.08, "m", "sleeper mass under the rail seat (T1, T4); not published"),
+    FitParameter("sleeper.length_m", 0.22, 0.45, "m", "sleeper bending against its mass (T3, T1); not published"),
     FitParameter("joints.bending_vertical_nm_per_rad", 1e2, 1e7, "N m/rad", "section modes (T2)"),
 )
 LATERAL_FIT: tuple[FitParameter, ...] = (
     FitParameter("pad.spring.k_y_n_per_m", 1e6, 8e7, "N/m", "full-track lateral resonance"),
     FitParameter("fastening.clipped.k_y_n_per_m", 5e6, 5e8, "N/m", "rail lateral on fastening"),
-    FitParameter("fastening.unclipped.k_y_n_per_m", 1e5, 1e8, "N/m", "unclipped-seat treatment"),
+    FitParameter("fastening.unclipped.k_y_n_per_m", 0.003, 1.0, "-", "unclipped-seat treatment, share of the clipped seat", "fastening.clipped.k_y_n_per_m"),
     FitParameter("rail.shear_coeff_lateral", 0.15, 0.8, "-", "lateral pinned-pinned"),
     FitParameter("joints.bending_lateral_nm_per_rad", 1e2, 1e7, "N m/rad", "section modes"),
 )
 LONGITUDINAL_FIT: tuple[FitParameter, ...] = (
     FitParameter("pad.spring.k_x_n_per_m", 1e5, 3e7, "N/m", "sleeper longitudinal on the pads"),
     FitParameter("fastening.clipped.k_x_n_per_m", 5e6, 5e8, "N/m", "rail longitudinal on fastening"),
-    FitParameter("fastening.unclipped.k_x_n_per_m", 1e5, 1e8, "N/m", "unclipped-seat treatment"),
+    FitParameter("fastening.unclipped.k_x_n_per_m", 0.003, 1.0, "-", "unclipped-seat treatment, share of the clipped seat", "fastening.clipped.k_x_n_per_m"),
     FitParameter("joints.axial_n_per_m", 1e5, 1e10, "N/m", "compression modes of the sections"),
 )
 FIT_SETS = {"z": VERTICAL_FIT, "y": LATERAL_FIT, "x": LONGITUDINAL_FIT}
@@ -322,7 +335,7 @@ def calibrate(
     fmax = min(1.25 * targets.peaks[-1].f_hz, params.mesh.max_frequency_hz)
     lo = np.array([p.lo for p in fit])
     hi = np.array([p.hi for p in fit])
-    x0 = np.array([get_path(params, p.path) for p in fit])
+    x0 = np.array([p.read(params) for p in fit])
     x0 = np.clip(x0, lo, hi)
     u0 = np.log(x0 / lo) / np.log(hi / lo)
     history: list[float] = []
@@ -333,14 +346,18 @@ def calibrate(
         x = lo * (hi / lo) ** np.clip(u, 0.0, 1.0)
         p = params
         for fp, v in zip(fit, x):
-            p = set_path(p, fp.path, float(v))
+            if not fp.relative_to:
+                p = set_path(p, fp.path, float(v))
+        for fp, v in zip(fit, x):
+            if fp.relative_to:
+                p = set_path(p, fp.path, float(v) * get_path(p, fp.relative_to))
         return p
 
     def evaluate(u: np.ndarray) -> tuple[np.ndarray, list[tuple[Peak | None, bool]]]:
         key = np.round(u, 12).tobytes()
         if key in cache:
             return cache[key]
-        if len(history) >= max_evaluations:
+        if len(history) >= budget:
             raise _BudgetSpent
         peaks = model_peaks(build(u), targets.direction, fmin, fmax, n_freq)
         matches = match_peaks(targets.peaks, peaks, span)
@@ -357,6 +374,7 @@ def calibrate(
         cache[key] = (r, matches)
         return cache[key]
 
+    budget = max_evaluations + (global_samples + 1 if global_samples > 0 else 0)
     if global_samples > 0:
         from scipy.stats import qmc
 
@@ -365,7 +383,6 @@ def calibrate(
         for u in cands:
             evaluate(u)
         u0 = best[1]
-    max_evaluations += global_samples + 1
     try:
         least_squares(lambda u: evaluate(u)[0], u0, bounds=(0.0, 1.0), diff_step=0.02, x_scale=1.0)
     except _BudgetSpent:

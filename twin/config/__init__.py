@@ -27,36 +27,19 @@ from pathlib import Path
 
 import tomli_w
 
-from solver_bridge.schema import ParameterError, from_mapping, param, to_mapping, validate
+from solver_bridge.rolling import RollingInputs
+from solver_bridge.rolling_parameters import ContactParameters, OperatingCondition, Roughness, Simulation, WheelAssembly
+from solver_bridge.schema import ParameterError, from_mapping, to_mapping, validate
 from solver_bridge.track_parameters import TrackParameters
 
-__all__ = ["ConfigError", "OperatingCondition", "WheelAssembly", "RigConfig", "load_config", "dump_config", "PRESETS"]
+__all__ = [
+    "ConfigError", "OperatingCondition", "WheelAssembly", "ContactParameters", "Roughness", "Simulation",
+    "RigConfig", "load_config", "dump_config", "PRESETS",
+]
 
 
 class ConfigError(ValueError):
     """A configuration file is unreadable or holds a bad field (message names both)."""
-
-
-@dataclass(frozen=True)
-class OperatingCondition:
-    """The rig's test condition (nominal: BRIEF section 1)."""
-
-    preload_n: float = param(4500.0, unit="N", lo=0.0, hi=7500.0, doc="vertical wheel preload")
-    speed_m_per_s: float = param(13.0 / 3.6, unit="m/s", lo=0.0, hi=40.0 / 3.6, doc="rolling speed, up to 40 km/h")
-    angle_of_attack_rad: float = param(
-        0.002, unit="rad", lo=-math.radians(2.0), hi=math.radians(2.0), doc="about the vertical axis, within +-2 degrees"
-    )
-    braking_torque_nm: float = param(23.0, unit="N m", lo=-200.0, hi=200.0, doc="positive brakes, negative drives")
-    friction_coefficient: float = param(0.35, lo=0.0, hi=1.0)
-
-
-@dataclass(frozen=True)
-class WheelAssembly:
-    """Wheel, axle box and guiding block on the primary suspension."""
-
-    wheel_diameter_m: float = param(0.130, unit="m", lo=0.05, hi=0.5)
-    suspension_stiffness_n_per_m: float = param(230e3, unit="N/m", lo=0.0, hi=1e9, lo_open=True)
-    suspension_damping_ns_per_m: float = param(100.0, unit="N s/m", lo=0.0, hi=1e6)
 
 
 @dataclass(frozen=True)
@@ -67,6 +50,13 @@ class RigConfig:
     track: TrackParameters = field(default_factory=TrackParameters)
     wheel: WheelAssembly = field(default_factory=WheelAssembly)
     condition: OperatingCondition = field(default_factory=OperatingCondition)
+    contact: ContactParameters = field(default_factory=ContactParameters)
+    roughness: Roughness = field(default_factory=Roughness)
+    simulation: Simulation = field(default_factory=Simulation)
+
+    def rolling_inputs(self) -> RollingInputs:
+        """What the rolling simulation needs from this configuration."""
+        return RollingInputs(self.track, self.wheel, self.condition, self.contact, self.roughness, self.simulation)
 
 
 # Configurations shipped with the package, usable as ``--config NAME`` (none yet: the

@@ -1,0 +1,421 @@
+"""Rolling simulation: two wheel assemblies running round the ring track.
+
+The track is the modal reduction of the ring FE model (:mod:`solver_bridge.track_modal`),
+each wheel assembly its small linear model (:mod:`solver_bridge.wheel_assembly`), and
+the two couple through non-linear Hertz and creep contact (:mod:`solver_bridge.contact`)
+at points that move along the rail at the rolling speed. Both wheels run on the same
+track, half a ring apart (the two ends of the main beam), so each feels the other's
+track vibration where it reaches. Excitation comes only from the physics: roughness
+through the contact filter, the joint dips, and the moving contact over discrete,
+partly clipped supports and joints (sleeper passing is not added, it arises).
+
+Start-up: the static equilibrium of the whole reduced system under the preload and the
+steady creep forces (from the braking torque and the angle of attack), then
+``settle_s`` of simulated run-in is discarded, so no start transient is in the output.
+
+:class:`RollingRun` yields :class:`Block` s of physical signals; :func:`simulate` runs
+a whole duration into arrays.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import NDArray
+from scipy.optimize import brentq
+
+from solver_bridge.contact import creep_law, hertz_patch, she_saturation
+from solver_bridge.rolling_parameters import ContactParameters, OperatingCondition, Roughness, Simulation, WheelAssembly
+from solver_bridge.roughness import Profile, add_joint_dips, contact_filtered, load_profile_csv, synthetic_profile
+from solver_bridge.schema import ParameterError
+from solver_bridge.time_kernel import advance, knot_compliance, knot_shape
+from solver_bridge.track_modal import ModalTrack, modal_track
+from solver_bridge.track_model import assemble
+from solver_bridge.track_parameters import TrackParameters
+from solver_bridge.wheel_assembly import WheelAssemblyModel, wheel_assembly_model
+
+KNOT_M = 2e-3  # mode-shape knots along the rail (linear interpolation in between)
+N_WHEELS = 2
+
+
+@dataclass(frozen=True)
+class RollingInputs:
+    """Everything a rolling run depends on."""
+
+    track: TrackParameters
+    wheel: WheelAssembly
+    condition: OperatingCondition
+    contact: ContactParameters = field(default_factory=ContactParameters)
+    roughness: Roughness = field(default_factory=Roughness)
+    simulation: Simulation = field(default_factory=Simulation)
+
+
+@dataclass
+class Block:
+    """One block of output samples (SI): time, per-wheel arrays (wheel, sample, xyz)."""
+
+    t_s: NDArray[np.float64]
+    contact_force_n: NDArray[np.float64]  # (2, n, 3) force on the wheel
+    wheel_accel_m_s2: NDArray[np.float64]  # (2, n, 3) tread point next to the contact
+    axlebox_accel_m_s2: NDArray[np.float64]  # (2, n, 3)
+    position_m: NDArray[np.float64]  # (2, n) distance rolled from sleeper 1's arc, unwrapped
+    rail_accel_m_s2: NDArray[np.float64]  # (n, 3) head of the rail above the sensor sleeper
+    penetration_m: NDArray[np.float64]  # (2, n) Hertz approach; <= 0 is loss of contact
+
+
+def _foh(A: NDArray[np.float64], B: NDArray[np.float64], dt: float) -> tuple[NDArray, NDArray, NDArray]:
+    """Exact first-order-hold discretisation: x+ = Phi x + B0 u + B1 u+ (batched)."""
+    n, m = A.shape[-1], B.shape[-1]
+    batch = A.shape[:-2]
+    aug = np.zeros(batch + (n + 2 * m, n + 2 * m))
+    aug[..., :n, :n] = A * dt
+    aug[..., :n, n : n + m] = B * dt
+    aug[..., n : n + m, n + m :] = np.eye(m)
+    E = sla.expm(aug)
+    phi = E[..., :n, :n]
+    g1 = E[..., :n, n : n + m]
+    g2 = E[..., :n, n + m :]
+    return phi, g1 - g2, g2
+
+
+class RollingRun:
+    """A prepared rolling run; iterate :meth:`blocks` to advance it."""
+
+    def __init__(self, inputs: RollingInputs, use_cache: bool = True, energy: bool = False) -> None:
+        cond, sim, con = inputs.condition, inputs.simulation, inputs.contact
+        if cond.speed_m_per_s <= 0.05:
+            raise ParameterError("condition.speed_m_per_s", "a rolling simulation needs a speed above 0.05 m/s")
+        if cond.preload_n <= 0.0:
+            raise ParameterError("condition.preload_n", "a rolling simulation needs a preload above 0 N")
+        self.inputs = inputs
+        model = assemble(inputs.track)
+        self.model = model
+        self.track: ModalTrack = modal_track(model, sim.modal_fmax_hz, sim.rail_share_min, use_cache=use_cache)
+        tr = self.track
+        self.fs = sim.output_rate_hz
+        self.sub = sim.steps_per_sample
+        self.dt = 1.0 / (self.fs * self.sub)
+        self.v = cond.speed_m_per_s
+        nm = tr.n_modes
+        w = tr.omega
+        A = np.zeros((nm, 2, 2))
+        A[:, 0, 1] = 1.0
+        A[:, 1, 0] = -(w**2)
+        A[:, 1, 1] = -2.0 * tr.zeta * w
+        B = np.zeros((nm, 2, 1))
+        B[:, 1, 0] = 1.0
+        P, B0, B1 = _foh(A, B, self.dt)
+        c = np.ascontiguousarray
+        self.p11, self.p12, self.p21, self.p22 = (c(P[:, 0, 0]), c(P[:, 0, 1]), c(P[:, 1, 0]), c(P[:, 1, 1]))
+        self.b0q, self.b0v, self.b1q, self.b1v = c(B0[:, 0, 0]), c(B0[:, 1, 0]), c(B1[:, 0, 0]), c(B1[:, 1, 0])
+        self.omega2 = c(w**2)
+        self.two_zw = c(2.0 * tr.zeta * w)
+        # wheel assembly
+        wa: WheelAssemblyModel = wheel_assembly_model(inputs.wheel)
+        self.wa = wa
+        nd = wa.n
+        Minv = np.linalg.inv(wa.M)
+        Aw = np.zeros((2 * nd, 2 * nd))
+        Aw[:nd, nd:] = np.eye(nd)
+        Aw[nd:, :nd] = -Minv @ wa.K
+        Aw[nd:, nd:] = -Minv @ wa.C
+        Bw = np.zeros((2 * nd, 4))
+        Bw[nd:, :3] = Minv @ wa.W
+        Bw[nd:, 3] = 1.0  # placeholder column for the constant loads, scaled below
+        self.Minv = Minv
+        # contact
+        r = inputs.wheel.wheel_radius_m
+        E = inputs.track.material.youngs_modulus_pa
+        nu = inputs.track.material.poisson_ratio
+        self.patch = hertz_patch(cond.preload_n, r, con.rail_crown_radius_m, E, nu)
+        law = creep_law(self.patch, inputs.track.material.shear_modulus_pa, cond.friction_coefficient,
+                        con.creep_reduction_factor)
+        self.law = law
+        self.psi = cond.angle_of_attack_rad
+        fx0 = -con.torque_transmission_ratio * cond.braking_torque_nm / r
+        nux0 = self._steady_creepage(fx0, cond.preload_n)
+        fy0 = self._creep(nux0, self.psi, cond.preload_n)[1]
+        self.F0 = np.array([fx0, fy0, cond.preload_n])
+        self.nux0 = nux0
+        # wheel positions: wheel 1 at start_arc, wheel 2 half a ring on
+        C = tr.circumference_m
+        self.s0 = np.array([sim.start_arc_m, sim.start_arc_m + 0.5 * C])
+        # static equilibrium ---------------------------------------------------------
+        self.q = np.zeros(nm)
+        self.qd = np.zeros(nm)
+        shapes0 = [tr.head_shape(s) for s in self.s0]
+        f_modal = -sum(sh.T @ self.F0 for sh in shapes0)
+        self.q = f_modal / w**2
+        self.fm = c(f_modal)
+        ur0 = [sh @ self.q for sh in shapes0]
+        self._build_roughness(inputs)
+        r_start = [float(self.rough_profile_at(k, np.array([0.0]))[0]) for k in range(N_WHEELS)]
+        delta0 = (cond.preload_n / self.patch.c_hertz) ** (2.0 / 3.0)
+        self.X = np.zeros((N_WHEELS, 2 * nd))
+        self.dvec = np.zeros(nd)
+        for k in range(N_WHEELS):
+            z0, d = self._static_wheel(wa, ur0[k][2] + r_start[k] - delta0)
+            self.X[k, :nd] = z0
+            self.X[k, nd + 6] = -nux0 * self.v
+            self.dvec = d
+        Bw[nd:, 3] = Minv @ self.dvec
+        Phi_w, B0w, B1w = _foh(Aw, Bw, self.dt)
+        self.Ad = c(Phi_w)
+        self.Bw0 = c(B0w[:, :3])
+        self.Bw1 = c(B1w[:, :3])
+        self.Bd = c(B0w[:, 3] + B1w[:, 3])
+        self.F = np.tile(self.F0, (N_WHEELS, 1))
+        # knots
+        self.s_arc = self.s0.copy()
+        self.knot_idx = np.floor(self.s0 / KNOT_M).astype(np.int64)
+        self.shape_a = np.zeros((N_WHEELS, 3, nm))
+        self.shape_b = np.zeros((N_WHEELS, 3, nm))
+        self.gq_a = np.zeros((N_WHEELS, 3, 3))
+        self.gq_b = np.zeros((N_WHEELS, 3, 3))
+        self.gv_a = np.zeros((N_WHEELS, 3, 3))
+        self.gv_b = np.zeros((N_WHEELS, 3, 3))
+        args = (C, tr.elem_start_m, tr.elem_length_m, tr.elem_nodes, tr.rail_shapes, tr.head_height_m)
+        for k in range(N_WHEELS):
+            knot_shape(self.knot_idx[k] * KNOT_M, *args, self.shape_a[k])
+            knot_shape((self.knot_idx[k] + 1) * KNOT_M, *args, self.shape_b[k])
+            knot_compliance(self.shape_a[k], self.b1q, self.b1v, self.gq_a[k], self.gv_a[k])
+            knot_compliance(self.shape_b[k], self.b1q, self.b1v, self.gq_b[k], self.gv_b[k])
+        # the static start sits at knot-interpolated shapes; re-solve the track statics
+        # with exactly the kernel's interpolation so the start is an equilibrium of it
+        phis = [self._interp_shape(k) for k in range(N_WHEELS)]
+        f_modal = -sum(ph.T @ self.F0 for ph in phis)
+        self.q = f_modal / w**2
+        self.fm = c(f_modal)
+        for k in range(N_WHEELS):
+            z0, d = self._static_wheel(wa, phis[k][2] @ self.q + r_start[k] - delta0)
+            self.X[k, :nd] = z0
+            self.dvec = d
+        Bw[nd:, 3] = Minv @ self.dvec
+        Phi_w, B0w, B1w = _foh(Aw, Bw, self.dt)
+        self.Bd = c(B0w[:, 3] + B1w[:, 3])
+        # sensor: head of the rail above the sensor sleeper
+        j = inputs.track.layout.sensor_sleeper - 1
+        node = int(model.mesh.rail_node_at_sleeper[j])
+        self.sensor_arc = float(model.mesh.rail_arc_m[node])
+        self.sensor_shape = c(tr.head_shape(self.sensor_arc))
+        self.Wc = c(wa.W)
+        self.Wpt = c(wa.wheel_point_map())
+        self.energy = np.zeros(12)
+        self.energy[11] = 1.0 if energy else 0.0
+        self.step = 0
+        self.t = 0.0
+        self.contact_loss_samples = np.zeros(N_WHEELS, dtype=np.int64)
+        settle = int(round(sim.settle_s * self.fs))
+        if settle:
+            for _ in self._raw_blocks(settle, 4096):
+                pass
+        self.t_output0 = self.t
+
+    # --- helpers ----------------------------------------------------------------------
+    def _creep(self, nux: float, nuy: float, n: float) -> NDArray[np.float64]:
+        fx, fy = -self.law.f11 * nux, -self.law.f22 * nuy
+        s = she_saturation(fx, fy, self.law.mu * n)
+        return np.array([s * fx, s * fy])
+
+    def _steady_creepage(self, fx_target: float, n: float) -> float:
+        lim = self.law.mu * n
+        if abs(fx_target) >= 0.999 * lim:
+            raise ParameterError(
+                "condition.braking_torque_nm",
+                f"the torque needs {abs(fx_target):.0f} N of creep force, more than friction gives ({lim:.0f} N)",
+            )
+        if fx_target == 0.0:
+            return 0.0
+        g = lambda nux: self._creep(nux, self.psi, n)[0] - fx_target  # noqa: E731
+        hi = 1e-4
+        while g(-hi if fx_target > 0 else hi) * g(0.0) > 0 and hi < 1.0:
+            hi *= 2
+        return float(brentq(g, 0.0, -hi if fx_target > 0 else hi, xtol=1e-14))
+
+    def _interp_shape(self, k: int) -> NDArray[np.float64]:
+        al = (self.s_arc[k] - self.knot_idx[k] * KNOT_M) / KNOT_M
+        return self.shape_a[k] + al * (self.shape_b[k] - self.shape_a[k])
+
+    def _static_wheel(self, wa: WheelAssemblyModel, z_contact: float) -> tuple[NDArray, NDArray]:
+        """Static wheel state with the contact at height ``z_contact`` under F0, and the
+        constant loads (preload on the axle box, brake on the tread coordinate) that
+        make it an equilibrium."""
+        nd = wa.n
+        free = [i for i in range(nd) if i != 6]
+        # unknowns: z (without s) and the preload actuator force on the axle box z
+        Kf = wa.K[np.ix_(free, free)]
+        A = np.zeros((len(free) + 1, len(free) + 1))
+        A[: len(free), : len(free)] = Kf
+        ez = np.zeros(len(free))
+        ez[free.index(2)] = 1.0
+        A[: len(free), -1] = -ez
+        A[-1, : len(free)] = wa.W[free, 2]
+        rhs = np.concatenate([wa.W[free] @ self.F0, [z_contact]])
+        sol = np.linalg.solve(A, rhs)
+        z = np.zeros(nd)
+        z[free] = sol[:-1]
+        d = wa.K @ z - wa.W @ self.F0
+        d[[i for i in range(nd) if i not in (2, 6)]] = 0.0
+        return z, d
+
+    def _build_roughness(self, inputs: RollingInputs) -> None:
+        rough = inputs.roughness
+        C = self.track.circumference_m
+        r = inputs.wheel.wheel_radius_m
+        if rough.profile_csv:
+            dur = inputs.simulation.settle_s + 0.0
+            rail = load_profile_csv(rough.profile_csv, self.v * dur, C)
+        else:
+            rail = synthetic_profile(C, rough, rough.seed, -3.0)
+        # joint dips at the joints' arcs
+        rail = add_joint_dips(rail, np.asarray(self.model.mesh.joint_arc_m), rough.joint_dip_m, rough.joint_dip_length_m)
+        a = self.patch.a_m
+        self.rail_profile = contact_filtered(rail, a)
+        self.wheel_profiles = [
+            contact_filtered(synthetic_profile(2 * math.pi * r, rough, rough.seed + 1 + k, -3.0), a) for k in range(N_WHEELS)
+        ]
+
+    def rough_profile_at(self, k: int, t: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Combined roughness (m) under wheel k at times t (s) since the start."""
+        s = self.s0[k] + self.v * t
+        return self.rail_profile.at(s) + self.wheel_profiles[k].at(self.v * t)
+
+    def check_profile_length(self, duration_s: float) -> None:
+        """A measured rail profile must cover the run (or the whole ring)."""
+        rough = self.inputs.roughness
+        if rough.profile_csv:
+            load_profile_csv(rough.profile_csv, self.v * (duration_s + self.inputs.simulation.settle_s),
+                             self.track.circumference_m)
+
+    # --- running ----------------------------------------------------------------------
+    def _raw_blocks(self, n_samples: int, block: int) -> Iterator[Block]:
+        tr = self.track
+        done = 0
+        while done < n_samples:
+            n = min(block, n_samples - done)
+            nsteps = n * self.sub
+            tsteps = self.t + self.dt * np.arange(1, nsteps + 2)
+            rough = np.stack([self.rough_profile_at(k, tsteps) for k in range(N_WHEELS)])
+            r_prev = np.stack([self.rough_profile_at(k, np.array([self.t]))[0:1] for k in range(N_WHEELS)])
+            r_dt = np.diff(np.concatenate([r_prev, rough[:, :nsteps]], axis=1), axis=1) / self.dt
+            out_f = np.empty((N_WHEELS, n, 3))
+            out_w = np.empty((N_WHEELS, n, 3))
+            out_ab = np.empty((N_WHEELS, n, 3))
+            out_arc = np.empty((N_WHEELS, n))
+            out_rail = np.empty((n, 3))
+            out_delta = np.empty((N_WHEELS, n))
+            advance(
+                n, self.sub, self.dt, self.v, tr.circumference_m, KNOT_M,
+                self.p11, self.p12, self.p21, self.p22, self.b0q, self.b0v, self.b1q, self.b1v, self.omega2, self.two_zw,
+                self.q, self.qd, self.fm,
+                tr.elem_start_m, tr.elem_length_m, tr.elem_nodes, tr.rail_shapes, tr.head_height_m, self.sensor_shape,
+                self.s_arc, self.knot_idx, self.shape_a, self.shape_b, self.gq_a, self.gq_b, self.gv_a, self.gv_b,
+                self.Ad, self.Bw0, self.Bw1, self.Bd, self.X, self.F, self.Wc, self.Wpt, self.Minv,
+                self.wa.K, self.wa.C, self.wa.W, self.dvec,
+                self.patch.c_hertz, self.law.f11, self.law.f22, self.law.mu, self.psi,
+                np.ascontiguousarray(rough[:, :nsteps]), np.ascontiguousarray(r_dt),
+                out_f, out_w, out_ab, out_arc, out_rail, out_delta, self.energy,
+            )
+            t = self.t + np.arange(1, n + 1) / self.fs
+            self.t += n / self.fs
+            self.step += nsteps
+            done += n
+            self.contact_loss_samples += np.sum(out_delta <= 0.0, axis=1)
+            yield Block(t, out_f, out_w, out_ab, out_arc, out_rail, out_delta)
+
+    def blocks(self, duration_s: float, block_samples: int = 4096) -> Iterator[Block]:
+        """Advance ``duration_s`` of output, in blocks of ``block_samples``."""
+        self.check_profile_length(duration_s)
+        n = int(round(duration_s * self.fs))
+        for b in self._raw_blocks(n, block_samples):
+            b.t_s = b.t_s - self.t_output0
+            yield b
+
+    # --- energy -----------------------------------------------------------------------
+    def stored_energy(self) -> float:
+        """Kinetic plus potential energy of track, wheels and Hertz springs (J), in the
+        frame of the main beam (the steady spin of the wheels excluded)."""
+        e = 0.5 * float(np.sum(self.qd**2 + self.omega2 * self.q**2))
+        nd = self.wa.n
+        for k in range(N_WHEELS):
+            z, zd = self.X[k, :nd], self.X[k, nd:].copy()
+            zd[6] -= -self.nux0 * self.v  # spin relative to the steady creep rotation
+            e += 0.5 * float(zd @ self.wa.M @ zd + z @ self.wa.K @ z)
+        for k in range(N_WHEELS):
+            n = self.F[k, 2]
+            if n > 0:
+                delta = (n / self.patch.c_hertz) ** (2 / 3)
+                e += 0.4 * self.patch.c_hertz * delta**2.5
+        return e
+
+
+@dataclass
+class SimulationResult:
+    """Arrays of a whole run (see :func:`simulate`) and its summary."""
+
+    arrays: dict[str, NDArray[np.float64]]
+    summary: dict[str, object]
+
+
+def simulate(inputs: RollingInputs, duration_s: float, progress=None, use_cache: bool = True) -> SimulationResult:
+    """Run ``duration_s`` and collect the npz arrays of the CLI contract."""
+    t_setup = time.perf_counter()
+    run = RollingRun(inputs, use_cache=use_cache)
+    run.check_profile_length(duration_s)
+    t0 = time.perf_counter()
+    setup_s = t0 - t_setup
+    blocks = []
+    n_total = int(round(duration_s * run.fs))
+    for b in run.blocks(duration_s):
+        blocks.append(b)
+        if progress:
+            progress(sum(x.t_s.size for x in blocks), n_total)
+    wall = time.perf_counter() - t0
+    cat = lambda name, axis: np.concatenate([getattr(b, name) for b in blocks], axis=axis)  # noqa: E731
+    t = cat("t_s", 0)
+    f = cat("contact_force_n", 1)
+    wacc = cat("wheel_accel_m_s2", 1)
+    ab = cat("axlebox_accel_m_s2", 1)
+    pos = cat("position_m", 1)
+    rail = cat("rail_accel_m_s2", 0)
+    delta = cat("penetration_m", 1)
+    C = run.track.circumference_m
+    spans = np.asarray(inputs.track.layout.spans_m(), float)
+    sleeper_arc = np.concatenate([[0.0], np.cumsum(spans)[:-1]])
+    arrays: dict[str, NDArray[np.float64]] = {"t": t, "fs": np.array(run.fs)}
+    wheels = []
+    for k in range(N_WHEELS):
+        arc = np.mod(pos[k], C)
+        d = np.abs(((arc[:, None] - sleeper_arc[None, :]) + 0.5 * C) % C - 0.5 * C)
+        arrays[f"w{k + 1}_contact_force"] = f[k]
+        arrays[f"w{k + 1}_wheel_accel"] = wacc[k]
+        arrays[f"w{k + 1}_axlebox_accel"] = ab[k]
+        arrays[f"w{k + 1}_position"] = arc
+        arrays[f"w{k + 1}_sleeper"] = (np.argmin(d, axis=1) + 1).astype(np.int64)
+        arrays[f"w{k + 1}_lap"] = np.floor(pos[k] / C).astype(np.int64)
+        lost = delta[k] <= 0.0
+        wheels.append({
+            "wheel": k + 1,
+            "mean_force_n": {"x": float(f[k, :, 0].mean()), "y": float(f[k, :, 1].mean()), "z": float(f[k, :, 2].mean())},
+            "contact_loss_samples": int(lost.sum()),
+            "contact_loss_events": int(np.sum(lost[1:] & ~lost[:-1]) + (1 if lost.size and lost[0] else 0)),
+        })
+    arrays["rail_accel_s075" if inputs.track.layout.sensor_sleeper == 75 else f"rail_accel_s{inputs.track.layout.sensor_sleeper:03d}"] = rail
+    summary = {
+        "duration_s": float(t.size / run.fs),
+        "fs_hz": run.fs,
+        "dt_s": run.dt,
+        "setup_s": setup_s,
+        "wall_s": wall,
+        "real_time_factor": float(t.size / run.fs / wall) if wall > 0 else None,
+        "track_modes": run.track.n_modes,
+        "track_modes_below_fmax": run.track.n_modes_total,
+        "hertz": {"a_mm": run.patch.a_m * 1e3, "b_mm": run.patch.b_m * 1e3, "p0_gpa": run.patch.p0_pa / 1e9},
+        "wheels": wheels,
+    }
+    return SimulationResult(arrays, summary)

@@ -1,0 +1,146 @@
+"""Parameters of the rolling simulation: wheel assembly, contact, roughness, condition.
+
+Published figures (BRIEF sections 1 and 3) are the defaults where they exist; the
+rest (masses of the axle box and guiding block, bearing and guide stiffness, wheel
+modal masses) are engineering estimates for a 130 mm wheel in a bulky steel axle box,
+marked as such in their docs. All SI.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from solver_bridge.schema import ParameterError, param
+
+
+@dataclass(frozen=True)
+class OperatingCondition:
+    """The rig's test condition (nominal: BRIEF section 1)."""
+
+    preload_n: float = param(4500.0, unit="N", lo=0.0, hi=7500.0, doc="static vertical wheel load (weight included)")
+    speed_m_per_s: float = param(13.0 / 3.6, unit="m/s", lo=0.0, hi=40.0 / 3.6, doc="rolling speed, up to 40 km/h")
+    angle_of_attack_rad: float = param(
+        0.002, unit="rad", lo=-math.radians(2.0), hi=math.radians(2.0), doc="about the vertical axis, within +-2 degrees"
+    )
+    braking_torque_nm: float = param(23.0, unit="N m", lo=-200.0, hi=200.0, doc="positive brakes, negative drives")
+    friction_coefficient: float = param(0.35, lo=0.0, hi=1.0)
+
+
+@dataclass(frozen=True)
+class WheelMode:
+    """One flexible wheel mode seen at the contact: frequency, modal mass referred to
+    the contact point, damping ratio and the mode's direction at the contact (x, y, z)
+    - it does not move the hub, so the axle box does not see it."""
+
+    frequency_hz: float = param(2337.0, unit="Hz", lo=10.0, hi=50e3)
+    modal_mass_kg: float = param(1.0, unit="kg", lo=0.0, lo_open=True, hi=100.0)
+    damping_ratio: float = param(0.002, lo=0.0, hi=0.5)
+    direction_x: float = param(0.0, lo=-1.0, hi=1.0)
+    direction_y: float = param(1.0, lo=-1.0, hi=1.0)
+    direction_z: float = param(0.0, lo=-1.0, hi=1.0)
+
+    def _check(self, prefix: str) -> None:
+        if math.hypot(self.direction_x, self.direction_y, self.direction_z) < 1e-6:
+            raise ParameterError(prefix + "direction_z", "the mode direction must not be zero")
+
+
+def _default_modes() -> tuple[WheelMode, ...]:
+    # Published frequencies (Zhang et al. 2024, wheel modal analysis). Directions: the
+    # nodal-diameter modes of a thin web are axial (lateral at the tread) with some
+    # radial component at the contact, off the web's mid-plane; modal masses at the
+    # tread are estimates (a fraction of the 3 kg disc).
+    return (
+        WheelMode(2337.0, 1.0, 0.002, 0.0, 0.94, 0.34),  # 0 nodal circles, 1 nodal diameter
+        WheelMode(4143.0, 0.8, 0.002, 0.0, 0.94, 0.34),  # 0NC/2ND, one of the split pair
+        WheelMode(4671.0, 0.8, 0.002, 0.0, 0.94, 0.34),  # 0NC/2ND, the other
+        WheelMode(8127.0, 0.6, 0.002, 0.0, 0.6, 0.8),  # 1 nodal circle, 0 nodal diameters
+    )
+
+
+@dataclass(frozen=True)
+class WheelAssembly:
+    """Wheel, axle box and guiding block on the primary suspension.
+
+    Bodies: the axle box with guiding block (and the dynamometer housing) moves on the
+    guiding shafts under the primary suspension; the wheel with its stub axle sits in
+    it on the axle, whose bending gives the published 1235 Hz "axle bending" mode (the
+    wheel on the axle against a clamped axle box). Above that frequency the heavy axle
+    box no longer follows the wheel - the physics behind ABA seeing little above 1 kHz.
+    """
+
+    wheel_diameter_m: float = param(0.130, unit="m", lo=0.05, hi=0.5)
+    suspension_stiffness_n_per_m: float = param(230e3, unit="N/m", lo=0.0, hi=1e9, lo_open=True)
+    suspension_damping_ns_per_m: float = param(100.0, unit="N s/m", lo=0.0, hi=1e6)
+    wheel_mass_kg: float = param(3.5, unit="kg", lo=0.0, lo_open=True, hi=100.0, doc="wheel and stub axle (estimate)")
+    wheel_spin_inertia_kg_m2: float = param(
+        0.0075, unit="kg m^2", lo=0.0, lo_open=True, hi=10.0, doc="about the axle, wheel and brake rotor (estimate)"
+    )
+    axle_box_mass_kg: float = param(
+        12.0, unit="kg", lo=0.0, lo_open=True, hi=500.0, doc="axle box, guiding block, dynamometer (estimate)"
+    )
+    axle_bending_hz: float = param(1235.0, unit="Hz", lo=50.0, hi=20e3, doc="published; sets the axle's x/z stiffness")
+    axle_bending_damping_ratio: float = param(0.02, lo=0.0, hi=0.5)
+    axle_lateral_hz: float = param(1800.0, unit="Hz", lo=50.0, hi=20e3, doc="wheel on the axle laterally (estimate)")
+    guide_stiffness_n_per_m: float = param(
+        2e7, unit="N/m", lo=0.0, lo_open=True, hi=1e10, doc="guiding shafts, axle box to main beam in x and y (estimate)"
+    )
+    guide_damping_ns_per_m: float = param(2e3, unit="N s/m", lo=0.0, hi=1e7)
+    flexible_modes: tuple[WheelMode, ...] = field(default_factory=_default_modes)
+
+    @property
+    def wheel_radius_m(self) -> float:
+        return 0.5 * self.wheel_diameter_m
+
+
+@dataclass(frozen=True)
+class ContactParameters:
+    """Wheel-rail contact: geometry and the creep law (see ``solver_bridge.contact``)."""
+
+    rail_crown_radius_m: float = param(
+        0.12, unit="m", lo=0.005, hi=10.0, doc="chosen so Hertz gives the published 1.15 GPa at 4500 N"
+    )
+    creep_reduction_factor: float = param(
+        0.12,
+        lo=0.0,
+        lo_open=True,
+        hi=1.0,
+        doc="initial creep slope / Kalker's: the reported ~100 N lateral force at 2 mrad AoA "
+        "implies about 0.12 (Polach's range for real surfaces: 0.1-1)",
+    )
+    torque_transmission_ratio: float = param(
+        0.65,
+        lo=0.0,
+        hi=1.0,
+        doc="share of the set torque reaching the wheel: 23 N m gives the reported ~230 N at r = 65 mm only with ~0.65",
+    )
+
+
+@dataclass(frozen=True)
+class Roughness:
+    """Combined wheel and rail roughness: synthetic (seeded) or a measured CSV profile."""
+
+    level_db_re_1um: float = param(
+        -5.0, unit="dB re 1 um", lo=-60.0, hi=40.0, doc="1/3-octave band level at 0.1 m wavelength (estimate: ground rig rail)"
+    )
+    slope_db_per_decade: float = param(15.0, unit="dB/decade", lo=-10.0, hi=40.0, doc="fall of the band level towards short wavelengths")
+    shortest_wavelength_m: float = param(0.001, unit="m", lo=1e-4, hi=0.1)
+    longest_wavelength_m: float = param(0.5, unit="m", lo=0.01, hi=12.0)
+    seed: int = 0
+    profile_csv: str = ""
+    joint_dip_m: float = param(5e-5, unit="m", lo=0.0, hi=0.005, doc="depth of the rail-top dip at each joint")
+    joint_dip_length_m: float = param(0.02, unit="m", lo=0.001, hi=0.5, lo_open=True)
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """Time integration and output settings."""
+
+    output_rate_hz: float = param(51200.0, unit="Hz", lo=1000.0, hi=1e6)
+    steps_per_sample: int = param(1, lo=1, hi=64, doc="integration sub-steps per output sample")
+    modal_fmax_hz: float = param(12000.0, unit="Hz", lo=500.0, hi=20000.0, doc="highest track mode kept")
+    rail_share_min: float = param(
+        0.02, lo=0.0, hi=1.0, doc="modes whose kinetic energy in the rail is below this share are dropped"
+    )
+    settle_s: float = param(0.01, unit="s", lo=0.0, hi=10.0, doc="run-in discarded before output (after the static start)")
+    start_arc_m: float = param(0.0, unit="m", lo=0.0, hi=1e3, doc="wheel 1 start, arc from sleeper 1")

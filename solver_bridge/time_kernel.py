@@ -1,0 +1,347 @@
+"""Compiled inner loop of the rolling simulation (numba).
+
+One step advances the reduced track (exact first-order-hold discretisation per mode),
+both wheel assemblies (exact FOH of their small linear models) and solves the two
+non-linear contacts implicitly (Newton on the three force components at the end of
+the step), so the stiff Hertz spring and the creep "dampers" (f11 / V is about 10^5
+N s/m) cannot destabilise the step. The moving contact sees the track through mode
+shapes at knots every ``knot_m`` along the rail, linearly interpolated in between
+(the beam's own Hermite interpolation is used at the knots).
+
+Everything here is plain arrays; :mod:`solver_bridge.rolling` builds them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, fastmath=False)
+def head_weights_nb(xi, L, h, out):
+    n1 = 1 - 3 * xi**2 + 2 * xi**3
+    n2 = L * (xi - 2 * xi**2 + xi**3)
+    n3 = 3 * xi**2 - 2 * xi**3
+    n4 = L * (-(xi**2) + xi**3)
+    d1 = (-6 * xi + 6 * xi**2) / L
+    d2 = 1 - 4 * xi + 3 * xi**2
+    d3 = (6 * xi - 6 * xi**2) / L
+    d4 = -2 * xi + 3 * xi**2
+    la = 1 - xi
+    lb = xi
+    out[:, :] = 0.0
+    out[2, 2] = n1
+    out[2, 4] = -n2
+    out[2, 8] = n3
+    out[2, 10] = -n4
+    out[1, 1] = n1
+    out[1, 5] = n2
+    out[1, 7] = n3
+    out[1, 11] = n4
+    out[1, 3] = -h * la
+    out[1, 9] = -h * lb
+    out[0, 0] = la
+    out[0, 6] = lb
+    out[0, 2] = -h * d1
+    out[0, 4] = h * d2
+    out[0, 8] = -h * d3
+    out[0, 10] = h * d4
+
+
+@njit(cache=True)
+def knot_shape(arc, circ, elem_start, elem_len, elem_nodes, rail_shapes, h, out):
+    """(3, nm) head shape at an arc position."""
+    s = arc % circ
+    e = np.searchsorted(elem_start, s, side="right") - 1
+    if e < 0:
+        e = 0
+    if e >= elem_start.size:
+        e = elem_start.size - 1
+    xi = (s - elem_start[e]) / elem_len[e]
+    xi = min(max(xi, 0.0), 1.0)
+    w = np.empty((3, 12))
+    head_weights_nb(xi, elem_len[e], h, w)
+    a = elem_nodes[e, 0]
+    b = elem_nodes[e, 1]
+    nm = rail_shapes.shape[2]
+    for c in range(3):
+        for m in range(nm):
+            acc = 0.0
+            for d in range(6):
+                acc += w[c, d] * rail_shapes[a, d, m] + w[c, 6 + d] * rail_shapes[b, d, m]
+            out[c, m] = acc
+
+
+@njit(cache=True)
+def knot_compliance(shape, b1q, b1v, gq, gv):
+    """Instantaneous compliance of the track at a knot: G = sum_m B1_m phi phi^T."""
+    nm = shape.shape[1]
+    for i in range(3):
+        for j in range(3):
+            aq = 0.0
+            av = 0.0
+            for m in range(nm):
+                p = shape[i, m] * shape[j, m]
+                aq += b1q[m] * p
+                av += b1v[m] * p
+            gq[i, j] = aq
+            gv[i, j] = av
+
+
+@njit(cache=True)
+def contact_law(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, out):
+    """Force on the wheel implied by a trial force F (fixed point F = law(F))."""
+    d0 = dp[0] + Hq[0, 0] * F[0] + Hq[0, 1] * F[1] + Hq[0, 2] * F[2]
+    d1 = dp[1] + Hq[1, 0] * F[0] + Hq[1, 1] * F[1] + Hq[1, 2] * F[2]
+    d2 = dp[2] + Hq[2, 0] * F[0] + Hq[2, 1] * F[1] + Hq[2, 2] * F[2]
+    w0 = wp[0] + Hv[0, 0] * F[0] + Hv[0, 1] * F[1] + Hv[0, 2] * F[2]
+    w1 = wp[1] + Hv[1, 0] * F[0] + Hv[1, 1] * F[1] + Hv[1, 2] * F[2]
+    delta = rough - d2
+    n = c_h * delta**1.5 if delta > 0.0 else 0.0
+    nux = w0 / v
+    nuy = w1 / v + psi
+    fx = -f11 * nux
+    fy = -f22 * nuy
+    fr = math.sqrt(fx * fx + fy * fy)
+    lim = mu * n
+    if fr > 1e-12 and lim > 0.0:
+        u = fr / lim
+        sat = lim * (u - u * u / 3.0 + u**3 / 27.0) if u < 3.0 else lim
+        eps = sat / fr
+    elif lim > 0.0:
+        eps = 1.0
+    else:
+        eps = 0.0
+    out[0] = eps * fx
+    out[1] = eps * fy
+    out[2] = n
+    return delta
+
+
+@njit(cache=True)
+def solve_contact(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v):
+    """Newton on F - law(F) = 0 (finite-difference Jacobian, 3 x 3)."""
+    g = np.empty(3)
+    gp = np.empty(3)
+    J = np.empty((3, 3))
+    R = np.empty(3)
+    delta = 0.0
+    for it in range(30):
+        delta = contact_law(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, g)
+        for i in range(3):
+            R[i] = F[i] - g[i]
+        scale = abs(F[2]) + 1.0
+        if abs(R[0]) + abs(R[1]) + abs(R[2]) < 1e-9 * scale:
+            break
+        for j in range(3):
+            hj = 1e-6 * (abs(F[j]) + 1.0)
+            old = F[j]
+            F[j] = old + hj
+            contact_law(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, gp)
+            F[j] = old
+            for i in range(3):
+                J[i, j] = (1.0 if i == j else 0.0) - (gp[i] - g[i]) / hj
+        dF = np.linalg.solve(J, R)
+        for i in range(3):
+            F[i] -= dF[i]
+        if F[2] < 0.0:
+            F[2] = 0.0
+    return delta
+
+
+@njit(cache=True)
+def advance(
+    n_out, sub, dt, v, circ, knot_m,
+    # track
+    p11, p12, p21, p22, b0q, b0v, b1q, b1v, omega2, two_zw,
+    q, qd, fm,
+    elem_start, elem_len, elem_nodes, rail_shapes, head_h, sensor_shape,
+    # wheels (stacked over k = 0, 1)
+    s_arc, knot_idx, shape_a, shape_b, gq_a, gq_b, gv_a, gv_b,
+    Ad, Bw0, Bw1, Bd, X, F, Wc, Wpt, Minv_rows, Kz, Cz, Wfull, dvec,
+    c_h, f11, f22, mu, psi, rough, rough_dt,
+    # outputs
+    out_f, out_wacc, out_abacc, out_arc, out_rail, out_delta,
+    energy,
+):
+    """Advance ``n_out`` output samples of ``sub`` steps each; returns the step count."""
+    nm = q.size
+    nw = X.shape[0]
+    nx = X.shape[1]
+    nd = nx // 2
+    qp = np.empty(nm)
+    vp = np.empty(nm)
+    phi = np.empty((nw, 3, nm))
+    Xp = np.empty((nw, nx))
+    dp = np.empty(3)
+    wp = np.empty(3)
+    Hq = np.empty((3, 3))
+    Hv = np.empty((3, 3))
+    zdd = np.empty(nd)
+    step = 0
+    for o in range(n_out):
+        for ss in range(sub):
+            # positions at the end of the step and knot bookkeeping
+            for k in range(nw):
+                s_arc[k] += v * dt
+                while s_arc[k] >= (knot_idx[k] + 1) * knot_m:
+                    knot_idx[k] += 1
+                    shape_a[k, :, :] = shape_b[k, :, :]
+                    gq_a[k, :, :] = gq_b[k, :, :]
+                    gv_a[k, :, :] = gv_b[k, :, :]
+                    knot_shape((knot_idx[k] + 1) * knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes,
+                               head_h, shape_b[k])
+                    knot_compliance(shape_b[k], b1q, b1v, gq_b[k], gv_b[k])
+            # pass 1: predicted track state and contact-point rail motion
+            ur = np.zeros((nw, 3))
+            vr = np.zeros((nw, 3))
+            for m in range(nm):
+                qn = p11[m] * q[m] + p12[m] * qd[m] + b0q[m] * fm[m]
+                vn = p21[m] * q[m] + p22[m] * qd[m] + b0v[m] * fm[m]
+                qp[m] = qn
+                vp[m] = vn
+            for k in range(nw):
+                al = (s_arc[k] - knot_idx[k] * knot_m) / knot_m
+                for c in range(3):
+                    a_u = 0.0
+                    a_v = 0.0
+                    for m in range(nm):
+                        ph = shape_a[k, c, m] + al * (shape_b[k, c, m] - shape_a[k, c, m])
+                        phi[k, c, m] = ph
+                        a_u += ph * qp[m]
+                        a_v += ph * vp[m]
+                    ur[k, c] = a_u
+                    vr[k, c] = a_v
+            # contacts
+            p_in = 0.0
+            d_creep = 0.0
+            for k in range(nw):
+                al = (s_arc[k] - knot_idx[k] * knot_m) / knot_m
+                for i in range(nx):
+                    acc = Bd[i]
+                    for j in range(nx):
+                        acc += Ad[i, j] * X[k, j]
+                    for j in range(3):
+                        acc += Bw0[i, j] * F[k, j]
+                    Xp[k, i] = acc
+                for c in range(3):
+                    uw = 0.0
+                    vw = 0.0
+                    for j in range(nd):
+                        uw += Wc[j, c] * Xp[k, j]
+                        vw += Wc[j, c] * Xp[k, nd + j]
+                    dp[c] = uw - ur[k, c]
+                    wp[c] = vw - vr[k, c]
+                for i in range(3):
+                    for j in range(3):
+                        hq = 0.0
+                        hv = 0.0
+                        for l in range(nd):
+                            hq += Wc[l, i] * Bw1[l, j]
+                            hv += Wc[l, i] * Bw1[nd + l, j]
+                        gqa = gq_a[k, i, j] + al * (gq_b[k, i, j] - gq_a[k, i, j])
+                        gva = gv_a[k, i, j] + al * (gv_b[k, i, j] - gv_a[k, i, j])
+                        Hq[i, j] = hq + gqa
+                        Hv[i, j] = hv + gva
+                Fk = F[k].copy()
+                delta = solve_contact(Fk, dp, wp, Hq, Hv, rough[k, step], c_h, f11, f22, mu, psi, v)
+                F[k, :] = Fk
+                out_delta[k, o] = delta
+                for i in range(nx):
+                    acc = Xp[k, i]
+                    for j in range(3):
+                        acc += Bw1[i, j] * Fk[j]
+                    X[k, i] = acc
+                # slip (wheel material minus rail) for the creep dissipation
+                sx = 0.0
+                sy = 0.0
+                for j in range(nd):
+                    sx += Wc[j, 0] * X[k, nd + j]
+                    sy += Wc[j, 1] * X[k, nd + j]
+                energy[4 + k] = sx
+                energy[6 + k] = sy
+            # pass 2: modal forces at the end of the step, state update, sensor output
+            sens0 = 0.0
+            sens1 = 0.0
+            sens2 = 0.0
+            dtrack = 0.0
+            for m in range(nm):
+                f = 0.0
+                for k in range(nw):
+                    f -= phi[k, 0, m] * F[k, 0] + phi[k, 1, m] * F[k, 1] + phi[k, 2, m] * F[k, 2]
+                fm[m] = f
+                qn = qp[m] + b1q[m] * f
+                vn = vp[m] + b1v[m] * f
+                q[m] = qn
+                qd[m] = vn
+                dtrack += two_zw[m] * vn * vn
+                if ss == sub - 1:
+                    a = f - two_zw[m] * vn - omega2[m] * qn
+                    sens0 += sensor_shape[0, m] * a
+                    sens1 += sensor_shape[1, m] * a
+                    sens2 += sensor_shape[2, m] * a
+            # energy bookkeeping (rates at the end of the step, trapezoid in time)
+            p_in = 0.0
+            d_w = 0.0
+            for k in range(nw if energy[11] > 0.0 else 0):
+                # rail contact velocity (material) and slope after the update
+                vrc0 = 0.0
+                vrc1 = 0.0
+                slope = 0.0
+                for m in range(nm):
+                    vrc0 += phi[k, 0, m] * qd[m]
+                    vrc1 += phi[k, 1, m] * qd[m]
+                    slope += (shape_b[k, 2, m] - shape_a[k, 2, m]) * q[m]
+                slope /= knot_m
+                slipx = energy[4 + k] - vrc0
+                slipy = energy[6 + k] - vrc1 + v * psi
+                d_creep -= F[k, 0] * slipx + F[k, 1] * slipy
+                pz = 0.0
+                for j in range(nd):
+                    pz += dvec[j] * X[k, nd + j]
+                    cz = 0.0
+                    for l in range(nd):
+                        cz += Cz[j, l] * X[k, nd + l]
+                    d_w += X[k, nd + j] * cz
+                p_in += pz + F[k, 2] * (v * slope + rough_dt[k, step]) - F[k, 1] * v * psi
+            rate_in = p_in
+            rate_out = dtrack + d_w + d_creep
+            if energy[8] != 0.0 and energy[11] > 0.0:  # trapezoid from the previous step
+                energy[0] += 0.5 * dt * (rate_in + energy[9])
+                energy[1] += 0.5 * dt * (rate_out + energy[10])
+            energy[8] = 1.0
+            energy[9] = rate_in
+            energy[10] = rate_out
+            step += 1
+        # outputs at the end of the sample
+        out_rail[o, 0] = sens0
+        out_rail[o, 1] = sens1
+        out_rail[o, 2] = sens2
+        for k in range(nw):
+            for c in range(3):
+                out_f[k, o, c] = F[k, c]
+            # wheel accelerations: z'' = M^-1 (W F + d - C z' - K z)
+            for j in range(nd):
+                acc = dvec[j]
+                for c in range(3):
+                    acc += Wfull[j, c] * F[k, c]
+                for l in range(nd):
+                    acc -= Cz[j, l] * X[k, nd + l] + Kz[j, l] * X[k, l]
+                zdd[j] = acc
+            for c in range(3):
+                aw = 0.0
+                for j in range(nd):
+                    mz = 0.0
+                    for l in range(nd):
+                        mz += Minv_rows[j, l] * zdd[l]
+                    aw += Wpt[j, c] * mz
+                out_wacc[k, o, c] = aw
+            for c in range(3):
+                mz = 0.0
+                for l in range(nd):
+                    mz += Minv_rows[c, l] * zdd[l]
+                out_abacc[k, o, c] = mz
+            out_arc[k, o] = s_arc[k]
+    return step

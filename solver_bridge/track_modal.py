@@ -1,0 +1,162 @@
+"""Modal reduction of the ring track for time integration.
+
+The rolling simulation needs the track's response at points that move along the rail,
+to 10 kHz, for seconds of simulated time. The reduction keeps the track's eigenmodes
+(Craig-Bampton, :mod:`solver_bridge.modes`) up to ``modal_fmax_hz`` whose kinetic
+energy in the rail is at least ``rail_share_min`` (sleeper-internal modes that barely
+move the rail cannot be excited by, or seen at, the rail head), stores only their rail
+rows, and interpolates them to any arc position with the beam's own shape functions.
+
+Damping: each mode gets the diagonal of the modal damping matrix (discrete dampers of
+fastenings, pads and joints) plus the steel loss factor as an equivalent viscous
+damper at the mode's frequency. The off-diagonal (non-proportional) coupling is
+dropped; :func:`modal_receptance` against the direct solve
+(:func:`solver_bridge.frf.point_receptance`) shows what that costs (see tests and
+BENCHMARKS.md).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from solver_bridge.beam import rigid_offset
+from solver_bridge.modes import MODEL_VERSION, cache_dir, config_hash, craig_bampton_modes
+from solver_bridge.track_model import TrackModel
+
+_BASIS_VERSION = "modal-basis-1"
+
+
+@dataclass(frozen=True)
+class ModalTrack:
+    """Kept track modes: angular frequencies (rad/s), damping ratios, and the mass-
+    normalised rail shapes, ``rail_shapes[node, dof, mode]`` (dof 0..5: u, v, w, rx,
+    ry, rz in the node frame)."""
+
+    omega: NDArray[np.float64]
+    zeta: NDArray[np.float64]
+    rail_shapes: NDArray[np.float64]
+    rail_arc_m: NDArray[np.float64]
+    elem_nodes: NDArray[np.int64]  # (n_elem, 2) rail element end nodes, arc order
+    elem_start_m: NDArray[np.float64]  # (n_elem,) arc of each element's first node
+    elem_length_m: NDArray[np.float64]
+    head_height_m: float  # rail head top above the centroid
+    circumference_m: float
+    n_modes_total: int  # modes below modal_fmax before the rail-share selection
+
+    @property
+    def n_modes(self) -> int:
+        return int(self.omega.size)
+
+    def element_at(self, arc_m: float) -> tuple[int, float]:
+        """Element index and local coordinate xi in [0, 1) at an arc position."""
+        s = float(np.mod(arc_m, self.circumference_m))
+        e = int(np.searchsorted(self.elem_start_m, s, side="right") - 1)
+        e = min(max(e, 0), self.elem_start_m.size - 1)
+        xi = (s - self.elem_start_m[e]) / self.elem_length_m[e]
+        return e, float(min(max(xi, 0.0), 1.0))
+
+    def head_shape(self, arc_m: float) -> NDArray[np.float64]:
+        """(3, n_modes): x, y, z displacement of the rail-head top at ``arc_m`` per mode."""
+        e, xi = self.element_at(arc_m)
+        w = head_weights(xi, float(self.elem_length_m[e]), self.head_height_m)
+        a, b = self.elem_nodes[e]
+        return w[:, :6] @ self.rail_shapes[a] + w[:, 6:] @ self.rail_shapes[b]
+
+
+def head_weights(xi: float, length_m: float, head_m: float) -> NDArray[np.float64]:
+    """(3, 12) map from the two end nodes' 6 DOFs to the head-top displacement inside an
+    element: Hermite cubics for the bending deflections (w with dw/dx = -ry, v with
+    dv/dx = rz), linear for u and the twist; the head point adds h*ry to x and -h*rx
+    to y (a rigid offset h above the centroid)."""
+    L = length_m
+    n1 = 1 - 3 * xi**2 + 2 * xi**3
+    n2 = L * (xi - 2 * xi**2 + xi**3)
+    n3 = 3 * xi**2 - 2 * xi**3
+    n4 = L * (-(xi**2) + xi**3)
+    d1 = (-6 * xi + 6 * xi**2) / L
+    d2 = 1 - 4 * xi + 3 * xi**2
+    d3 = (6 * xi - 6 * xi**2) / L
+    d4 = -2 * xi + 3 * xi**2
+    la, lb = 1 - xi, xi
+    W = np.zeros((3, 12))
+    # z: w = n1 wa + n2 (dw/dx)a + ..., (dw/dx) = -ry
+    W[2, 2], W[2, 4], W[2, 8], W[2, 10] = n1, -n2, n3, -n4
+    # y: v with dv/dx = rz, minus h * rx (linear)
+    W[1, 1], W[1, 5], W[1, 7], W[1, 11] = n1, n2, n3, n4
+    W[1, 3], W[1, 9] = -head_m * la, -head_m * lb
+    # x: u linear, plus h * ry with ry = -dw/dx from the Hermite derivative
+    W[0, 0], W[0, 6] = la, lb
+    W[0, 2], W[0, 4], W[0, 8], W[0, 10] = -head_m * d1, head_m * d2, -head_m * d3, head_m * d4
+    return W
+
+
+def _basis_path(model: TrackModel, fmax_hz: float, share_min: float) -> Path:
+    key = json.dumps([config_hash(model.params), MODEL_VERSION, _BASIS_VERSION, fmax_hz, share_min])
+    return cache_dir() / f"basis-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npz"
+
+
+def modal_track(model: TrackModel, fmax_hz: float, rail_share_min: float, use_cache: bool = True) -> ModalTrack:
+    """The reduced track (cached on disk by configuration hash)."""
+    path = _basis_path(model, fmax_hz, rail_share_min)
+    mesh = model.mesh
+    r = model.params.rail
+    head = r.height_m - r.centroid_height_m
+    elems = np.asarray(mesh.rail_elements, dtype=np.int64)
+    arc = np.asarray(mesh.rail_arc_m, float)
+    C = mesh.circumference_m
+    start = arc[elems[:, 0]]
+    end = arc[elems[:, 1]]
+    length = np.mod(end - start, C)
+    length[length == 0] = C  # cannot happen on a ring of >1 element
+    order = np.argsort(start)
+    elems, start, length = elems[order], start[order], length[order]
+    if use_cache and path.exists():
+        try:
+            with np.load(path) as z:
+                return ModalTrack(z["omega"], z["zeta"], z["rail_shapes"], arc, elems, start, length, head, C,
+                                  int(z["n_total"]))
+        except (OSError, KeyError, ValueError):
+            pass
+    lam, phi = craig_bampton_modes(model, fmax_hz)
+    omega = np.sqrt(np.maximum(lam, 0.0))
+    n_total = omega.size
+    # kinetic share of the rail and diagonal modal damping
+    m_rail = np.einsum("ij,ij->j", phi, model.M["rail"] @ phi)
+    m_all = np.einsum("ij,ij->j", phi, model.mass() @ phi)
+    keep = (m_rail / m_all >= rail_share_min) & (omega > 1.0)
+    phi = phi[:, keep]
+    omega = omega[keep]
+    c_diag = np.einsum("ij,ij->j", phi, model.damping() @ phi)
+    k_steel = np.einsum("ij,ij->j", phi, model.steel_stiffness() @ phi)
+    eta = model.params.material.loss_factor
+    zeta = (c_diag + eta * k_steel / omega) / (2.0 * omega)
+    n_rail = mesh.n_rail_nodes
+    rail_shapes = np.ascontiguousarray(phi[: 6 * n_rail].reshape(n_rail, 6, -1))
+    if use_cache:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(path.stem + ".tmp.npz")
+            np.savez(tmp, omega=omega, zeta=zeta, rail_shapes=rail_shapes, n_total=n_total)
+            tmp.replace(path)
+        except OSError:
+            pass
+    return ModalTrack(omega, zeta, rail_shapes, arc, elems, start, length, head, C, n_total)
+
+
+def modal_receptance(track: ModalTrack, shape_a: NDArray[np.float64], shape_b: NDArray[np.float64],
+                     f_hz: NDArray[np.float64]) -> NDArray[np.complex128]:
+    """Receptance (m/N) between two modal shape rows (n_modes,) with diagonal damping."""
+    w = 2 * np.pi * np.asarray(f_hz, float)[:, None]
+    den = track.omega**2 - w**2 + 2j * track.zeta * track.omega * w
+    return np.sum(shape_a * shape_b / den, axis=1)
+
+
+def node_point_shape(track: ModalTrack, node: int, offset_m: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(3, n_modes) displacement of a point rigidly offset from a rail node."""
+    return rigid_offset(np.asarray(offset_m, float)) @ track.rail_shapes[node]
