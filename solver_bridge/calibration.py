@@ -215,8 +215,8 @@ def kind_matches(target: Target, peak: Peak, span_m: float) -> bool:
         return "pinned" in m
     if "full-track" in t:
         return m.startswith("full-track")
-    if "sleeper" in t:
-        return "sleeper" in m
+    if "sleeper" in t and "bending" in t:
+        return m.startswith("sleeper")
     if "fastening" in t or "rail against sleeper" in t:
         return "fastening" in m
     mt = _LAMBDA.search(t)

@@ -39,7 +39,7 @@ from solver_bridge.track_model import assemble
 from solver_bridge.track_parameters import TrackParameters
 from solver_bridge.wheel_assembly import WheelAssemblyModel, wheel_assembly_model
 
-KNOT_M = 2e-3  # mode-shape knots along the rail (linear interpolation in between)
+KNOT_M = 5e-4  # mode-shape knots along the rail (linear in between; finer knots keep the kinks below the step error)
 N_WHEELS = 2
 
 
@@ -86,13 +86,20 @@ def _foh(A: NDArray[np.float64], B: NDArray[np.float64], dt: float) -> tuple[NDA
 class RollingRun:
     """A prepared rolling run; iterate :meth:`blocks` to advance it."""
 
-    def __init__(self, inputs: RollingInputs, use_cache: bool = True, energy: bool = False) -> None:
+    def __init__(self, inputs: RollingInputs, use_cache: bool = True, energy: bool = False,
+                 duration_s: float = 0.0) -> None:
         cond, sim, con = inputs.condition, inputs.simulation, inputs.contact
         if cond.speed_m_per_s <= 0.05:
             raise ParameterError("condition.speed_m_per_s", "a rolling simulation needs a speed above 0.05 m/s")
         if cond.preload_n <= 0.0:
             raise ParameterError("condition.preload_n", "a rolling simulation needs a preload above 0 N")
         self.inputs = inputs
+        # a measured profile is checked before anything expensive is built
+        self._rail_csv = None
+        if inputs.roughness.profile_csv:
+            self._rail_csv = load_profile_csv(
+                inputs.roughness.profile_csv, cond.speed_m_per_s * (duration_s + sim.settle_s),
+                inputs.track.layout.circumference_m)
         model = assemble(inputs.track)
         self.model = model
         self.track: ModalTrack = modal_track(model, sim.modal_fmax_hz, sim.rail_share_min, use_cache=use_cache)
@@ -267,14 +274,13 @@ class RollingRun:
         rough = inputs.roughness
         C = self.track.circumference_m
         r = inputs.wheel.wheel_radius_m
-        if rough.profile_csv:
-            dur = inputs.simulation.settle_s + 0.0
-            rail = load_profile_csv(rough.profile_csv, self.v * dur, C)
+        if self._rail_csv is not None:
+            rail = self._rail_csv
         else:
             rail = synthetic_profile(C, rough, rough.seed, -3.0)
         # joint dips at the joints' arcs
         rail = add_joint_dips(rail, np.asarray(self.model.mesh.joint_arc_m), rough.joint_dip_m, rough.joint_dip_length_m)
-        a = self.patch.a_m
+        a = self.patch.a_m if rough.contact_filter else 0.0
         self.rail_profile = contact_filtered(rail, a)
         self.wheel_profiles = [
             contact_filtered(synthetic_profile(2 * math.pi * r, rough, rough.seed + 1 + k, -3.0), a) for k in range(N_WHEELS)
@@ -284,13 +290,6 @@ class RollingRun:
         """Combined roughness (m) under wheel k at times t (s) since the start."""
         s = self.s0[k] + self.v * t
         return self.rail_profile.at(s) + self.wheel_profiles[k].at(self.v * t)
-
-    def check_profile_length(self, duration_s: float) -> None:
-        """A measured rail profile must cover the run (or the whole ring)."""
-        rough = self.inputs.roughness
-        if rough.profile_csv:
-            load_profile_csv(rough.profile_csv, self.v * (duration_s + self.inputs.simulation.settle_s),
-                             self.track.circumference_m)
 
     # --- running ----------------------------------------------------------------------
     def _raw_blocks(self, n_samples: int, block: int) -> Iterator[Block]:
@@ -317,7 +316,7 @@ class RollingRun:
                 self.s_arc, self.knot_idx, self.shape_a, self.shape_b, self.gq_a, self.gq_b, self.gv_a, self.gv_b,
                 self.Ad, self.Bw0, self.Bw1, self.Bd, self.X, self.F, self.Wc, self.Wpt, self.Minv,
                 self.wa.K, self.wa.C, self.wa.W, self.dvec,
-                self.patch.c_hertz, self.law.f11, self.law.f22, self.law.mu, self.psi,
+                self.patch.c_hertz, self.law.f11, self.law.f22, self.law.mu, self.psi, self.patch.delta_m,
                 np.ascontiguousarray(rough[:, :nsteps]), np.ascontiguousarray(r_dt),
                 out_f, out_w, out_ab, out_arc, out_rail, out_delta, self.energy,
             )
@@ -330,11 +329,38 @@ class RollingRun:
 
     def blocks(self, duration_s: float, block_samples: int = 4096) -> Iterator[Block]:
         """Advance ``duration_s`` of output, in blocks of ``block_samples``."""
-        self.check_profile_length(duration_s)
+        if self._rail_csv is not None and self._rail_csv.length_m < self.track.circumference_m - 1e-9:
+            need = self.v * (self.t + duration_s)
+            if need > self._rail_csv.length_m:
+                raise ParameterError("roughness.profile_csv", f"profile covers {self._rail_csv.length_m:.3f} m, the run needs {need:.3f} m")
         n = int(round(duration_s * self.fs))
         for b in self._raw_blocks(n, block_samples):
             b.t_s = b.t_s - self.t_output0
             yield b
+
+    # --- linear analysis at the contact --------------------------------------------
+    def contact_transfer(self, f_hz: NDArray[np.float64], wheel: int = 0) -> NDArray[np.complex128]:
+        """Vertical contact force per unit roughness, F/r (N/m), of the linearised
+        system at the wheel's start position: 1 / (1/k_H + alpha_track + alpha_wheel)."""
+        from solver_bridge.track_modal import modal_receptance
+
+        f = np.asarray(f_hz, float)
+        sh = self.track.head_shape(self.s0[wheel])[2]
+        a_t = modal_receptance(self.track, sh, sh, f)
+        wa = self.wa
+        a_w = np.empty(f.size, dtype=complex)
+        for i, fi in enumerate(f):
+            w = 2 * np.pi * fi
+            D = wa.K - w * w * wa.M + 1j * w * wa.C
+            a_w[i] = wa.W[:, 2] @ np.linalg.solve(D, wa.W[:, 2])
+        k_h = 1.5 * self.inputs.condition.preload_n / self.patch.delta_m
+        return 1.0 / (1.0 / k_h + a_t + a_w)
+
+    def p2_resonance_hz(self, fmin_hz: float = 30.0, fmax_hz: float = 600.0) -> float:
+        """P2: the unsprung mass (wheel and axle box moving together on the guides)
+        bouncing on the contact spring in series with the track - the peak of F/r."""
+        f = np.linspace(fmin_hz, fmax_hz, 1200)
+        return float(f[np.argmax(np.abs(self.contact_transfer(f)))])
 
     # --- energy -----------------------------------------------------------------------
     def stored_energy(self) -> float:
@@ -365,8 +391,7 @@ class SimulationResult:
 def simulate(inputs: RollingInputs, duration_s: float, progress=None, use_cache: bool = True) -> SimulationResult:
     """Run ``duration_s`` and collect the npz arrays of the CLI contract."""
     t_setup = time.perf_counter()
-    run = RollingRun(inputs, use_cache=use_cache)
-    run.check_profile_length(duration_s)
+    run = RollingRun(inputs, use_cache=use_cache, duration_s=duration_s)
     t0 = time.perf_counter()
     setup_s = t0 - t_setup
     blocks = []

@@ -128,6 +128,7 @@ class Roughness:
     longest_wavelength_m: float = param(0.5, unit="m", lo=0.01, hi=12.0)
     seed: int = 0
     profile_csv: str = ""
+    contact_filter: bool = True
     joint_dip_m: float = param(5e-5, unit="m", lo=0.0, hi=0.005, doc="depth of the rail-top dip at each joint")
     joint_dip_length_m: float = param(0.02, unit="m", lo=0.001, hi=0.5, lo_open=True)
 

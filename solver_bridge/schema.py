@@ -134,9 +134,13 @@ def _coerce(path: str, hint: Any, value: Any) -> Any:
     return value
 
 
-def from_mapping(cls: type[T], data: Mapping[str, Any], prefix: str = "") -> T:
+def from_mapping(cls: type[T], data: Mapping[str, Any], prefix: str = "", base: Any = None) -> T:
     """Build a record of type ``cls`` from a nested mapping, defaults for what is absent.
 
+    Absent fields keep the value they have in ``base`` (default: ``cls()``), at every
+    depth: a table that sets one field of a nested record keeps that record's other
+    defaults *as its parent declares them* (the clipped fastening keeps the published
+    lateral stiffness when only its vertical one is given).
     Unknown keys raise :class:`ParameterError` naming them (a typo in a config file
     must not silently fall back to a default).
     """
@@ -146,8 +150,17 @@ def from_mapping(cls: type[T], data: Mapping[str, Any], prefix: str = "") -> T:
         if key not in fields:
             known = ", ".join(sorted(fields))
             raise ParameterError(f"{prefix}{key}", f"unknown field (known: {known})")
-    kwargs = {name: _coerce(f"{prefix}{name}", hints[name], data[name]) for name in data}
-    return cls(**kwargs)
+    if base is None:
+        base = cls()
+    kwargs = {}
+    for name in data:
+        hint = hints[name]
+        current = getattr(base, name)
+        if dataclasses.is_dataclass(hint) and dataclasses.is_dataclass(current) and isinstance(data[name], Mapping):
+            kwargs[name] = from_mapping(type(current), data[name], f"{prefix}{name}.", current)
+        else:
+            kwargs[name] = _coerce(f"{prefix}{name}", hint, data[name])
+    return dataclasses.replace(base, **kwargs)
 
 
 def to_mapping(record: Any) -> dict[str, Any]:

@@ -91,7 +91,7 @@ def knot_compliance(shape, b1q, b1v, gq, gv):
 
 
 @njit(cache=True)
-def contact_law(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, out):
+def contact_law(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, d0ref, out):
     """Force on the wheel implied by a trial force F (fixed point F = law(F))."""
     d0 = dp[0] + Hq[0, 0] * F[0] + Hq[0, 1] * F[1] + Hq[0, 2] * F[2]
     d1 = dp[1] + Hq[1, 0] * F[0] + Hq[1, 1] * F[1] + Hq[1, 2] * F[2]
@@ -102,8 +102,12 @@ def contact_law(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, out):
     n = c_h * delta**1.5 if delta > 0.0 else 0.0
     nux = w0 / v
     nuy = w1 / v + psi
-    fx = -f11 * nux
-    fy = -f22 * nuy
+    # Kalker coefficients scale with the patch area a*b, which for Hertz goes as N^(2/3)
+    # (the semi-axis ratio stays): with f11, f22 given at the preload n0 = c_h delta0^1.5
+    # this is f * delta/delta0. This is how the normal dynamics couple into Fx and Fy.
+    area = delta / d0ref if delta > 0.0 else 0.0
+    fx = -f11 * area * nux
+    fy = -f22 * area * nuy
     fr = math.sqrt(fx * fx + fy * fy)
     lim = mu * n
     if fr > 1e-12 and lim > 0.0:
@@ -121,7 +125,7 @@ def contact_law(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, out):
 
 
 @njit(cache=True)
-def solve_contact(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v):
+def solve_contact(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, d0ref):
     """Newton on F - law(F) = 0 (finite-difference Jacobian, 3 x 3)."""
     g = np.empty(3)
     gp = np.empty(3)
@@ -129,7 +133,7 @@ def solve_contact(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v):
     R = np.empty(3)
     delta = 0.0
     for it in range(30):
-        delta = contact_law(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, g)
+        delta = contact_law(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, d0ref, g)
         for i in range(3):
             R[i] = F[i] - g[i]
         scale = abs(F[2]) + 1.0
@@ -139,7 +143,7 @@ def solve_contact(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v):
             hj = 1e-6 * (abs(F[j]) + 1.0)
             old = F[j]
             F[j] = old + hj
-            contact_law(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, gp)
+            contact_law(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, d0ref, gp)
             F[j] = old
             for i in range(3):
                 J[i, j] = (1.0 if i == j else 0.0) - (gp[i] - g[i]) / hj
@@ -149,6 +153,70 @@ def solve_contact(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v):
         if F[2] < 0.0:
             F[2] = 0.0
     return delta
+
+
+@njit(cache=True, fastmath=True)
+def _predict(q, qd, fm, p11, p12, p21, p22, b0q, b0v, qp, vp):
+    for m in range(q.size):
+        qp[m] = p11[m] * q[m] + p12[m] * qd[m] + b0q[m] * fm[m]
+        vp[m] = p21[m] * q[m] + p22[m] * qd[m] + b0v[m] * fm[m]
+
+
+@njit(cache=True, fastmath=True)
+def _interp_dot(sa, sb, al, qp, vp, ph):
+    """ph = sa + al (sb - sa); returns (ph . qp, ph . vp)."""
+    au = 0.0
+    av = 0.0
+    for m in range(qp.size):
+        p = sa[m] + al * (sb[m] - sa[m])
+        ph[m] = p
+        au += p * qp[m]
+        av += p * vp[m]
+    return au, av
+
+
+@njit(cache=True, fastmath=True)
+def _update(ph, F, qp, vp, b1q, b1v, two_zw, fm, q, qd):
+    """Modal forces from both contacts, end-of-step state; returns the track's damping power."""
+    f0 = F[0, 0]
+    f1 = F[0, 1]
+    f2 = F[0, 2]
+    g0 = F[1, 0]
+    g1 = F[1, 1]
+    g2 = F[1, 2]
+    p0 = ph[0]
+    p1 = ph[1]
+    p2 = ph[2]
+    p3 = ph[3]
+    p4 = ph[4]
+    p5 = ph[5]
+    d = 0.0
+    for m in range(qp.size):
+        f = -(p0[m] * f0 + p1[m] * f1 + p2[m] * f2 + p3[m] * g0 + p4[m] * g1 + p5[m] * g2)
+        fm[m] = f
+        vn = vp[m] + b1v[m] * f
+        q[m] = qp[m] + b1q[m] * f
+        qd[m] = vn
+        d += two_zw[m] * vn * vn
+    return d
+
+
+@njit(cache=True, fastmath=True)
+def _sensor(shape, fm, qd, q, two_zw, omega2, out, o):
+    a0 = 0.0
+    a1 = 0.0
+    a2 = 0.0
+    s0 = shape[0]
+    s1 = shape[1]
+    s2 = shape[2]
+    for m in range(q.size):
+        a = fm[m] - two_zw[m] * qd[m] - omega2[m] * q[m]
+        a0 += s0[m] * a
+        a1 += s1[m] * a
+        a2 += s2[m] * a
+    out[o, 0] = a0
+    out[o, 1] = a1
+    out[o, 2] = a2
 
 
 @njit(cache=True)
@@ -161,7 +229,7 @@ def advance(
     # wheels (stacked over k = 0, 1)
     s_arc, knot_idx, shape_a, shape_b, gq_a, gq_b, gv_a, gv_b,
     Ad, Bw0, Bw1, Bd, X, F, Wc, Wpt, Minv_rows, Kz, Cz, Wfull, dvec,
-    c_h, f11, f22, mu, psi, rough, rough_dt,
+    c_h, f11, f22, mu, psi, d0ref, rough, rough_dt,
     # outputs
     out_f, out_wacc, out_abacc, out_arc, out_rail, out_delta,
     energy,
@@ -173,7 +241,9 @@ def advance(
     nd = nx // 2
     qp = np.empty(nm)
     vp = np.empty(nm)
-    phi = np.empty((nw, 3, nm))
+    phi = np.empty((3 * nw, nm))
+    ur = np.zeros((nw, 3))
+    vr = np.zeros((nw, 3))
     Xp = np.empty((nw, nx))
     dp = np.empty(3)
     wp = np.empty(3)
@@ -195,25 +265,13 @@ def advance(
                                head_h, shape_b[k])
                     knot_compliance(shape_b[k], b1q, b1v, gq_b[k], gv_b[k])
             # pass 1: predicted track state and contact-point rail motion
-            ur = np.zeros((nw, 3))
-            vr = np.zeros((nw, 3))
-            for m in range(nm):
-                qn = p11[m] * q[m] + p12[m] * qd[m] + b0q[m] * fm[m]
-                vn = p21[m] * q[m] + p22[m] * qd[m] + b0v[m] * fm[m]
-                qp[m] = qn
-                vp[m] = vn
+            _predict(q, qd, fm, p11, p12, p21, p22, b0q, b0v, qp, vp)
             for k in range(nw):
                 al = (s_arc[k] - knot_idx[k] * knot_m) / knot_m
                 for c in range(3):
-                    a_u = 0.0
-                    a_v = 0.0
-                    for m in range(nm):
-                        ph = shape_a[k, c, m] + al * (shape_b[k, c, m] - shape_a[k, c, m])
-                        phi[k, c, m] = ph
-                        a_u += ph * qp[m]
-                        a_v += ph * vp[m]
-                    ur[k, c] = a_u
-                    vr[k, c] = a_v
+                    au, av = _interp_dot(shape_a[k, c], shape_b[k, c], al, qp, vp, phi[3 * k + c])
+                    ur[k, c] = au
+                    vr[k, c] = av
             # contacts
             p_in = 0.0
             d_creep = 0.0
@@ -246,7 +304,7 @@ def advance(
                         Hq[i, j] = hq + gqa
                         Hv[i, j] = hv + gva
                 Fk = F[k].copy()
-                delta = solve_contact(Fk, dp, wp, Hq, Hv, rough[k, step], c_h, f11, f22, mu, psi, v)
+                delta = solve_contact(Fk, dp, wp, Hq, Hv, rough[k, step], c_h, f11, f22, mu, psi, v, d0ref)
                 F[k, :] = Fk
                 out_delta[k, o] = delta
                 for i in range(nx):
@@ -262,26 +320,8 @@ def advance(
                     sy += Wc[j, 1] * X[k, nd + j]
                 energy[4 + k] = sx
                 energy[6 + k] = sy
-            # pass 2: modal forces at the end of the step, state update, sensor output
-            sens0 = 0.0
-            sens1 = 0.0
-            sens2 = 0.0
-            dtrack = 0.0
-            for m in range(nm):
-                f = 0.0
-                for k in range(nw):
-                    f -= phi[k, 0, m] * F[k, 0] + phi[k, 1, m] * F[k, 1] + phi[k, 2, m] * F[k, 2]
-                fm[m] = f
-                qn = qp[m] + b1q[m] * f
-                vn = vp[m] + b1v[m] * f
-                q[m] = qn
-                qd[m] = vn
-                dtrack += two_zw[m] * vn * vn
-                if ss == sub - 1:
-                    a = f - two_zw[m] * vn - omega2[m] * qn
-                    sens0 += sensor_shape[0, m] * a
-                    sens1 += sensor_shape[1, m] * a
-                    sens2 += sensor_shape[2, m] * a
+            # pass 2: modal forces at the end of the step, state update
+            dtrack = _update(phi, F, qp, vp, b1q, b1v, two_zw, fm, q, qd)
             # energy bookkeeping (rates at the end of the step, trapezoid in time)
             p_in = 0.0
             d_w = 0.0
@@ -291,8 +331,8 @@ def advance(
                 vrc1 = 0.0
                 slope = 0.0
                 for m in range(nm):
-                    vrc0 += phi[k, 0, m] * qd[m]
-                    vrc1 += phi[k, 1, m] * qd[m]
+                    vrc0 += phi[3 * k, m] * qd[m]
+                    vrc1 += phi[3 * k + 1, m] * qd[m]
                     slope += (shape_b[k, 2, m] - shape_a[k, 2, m]) * q[m]
                 slope /= knot_m
                 slipx = energy[4 + k] - vrc0
@@ -316,9 +356,7 @@ def advance(
             energy[10] = rate_out
             step += 1
         # outputs at the end of the sample
-        out_rail[o, 0] = sens0
-        out_rail[o, 1] = sens1
-        out_rail[o, 2] = sens2
+        _sensor(sensor_shape, fm, qd, q, two_zw, omega2, out_rail, o)
         for k in range(nw):
             for c in range(3):
                 out_f[k, o, c] = F[k, c]

@@ -78,3 +78,14 @@ def test_unreadable_config(tmp_path):
     p.write_text("[track\n")
     with pytest.raises(ConfigError, match="invalid TOML"):
         load_config(p)
+
+
+def test_a_partial_table_keeps_the_parents_defaults(tmp_path):
+    # only the vertical stiffness is given: lateral/longitudinal stay the published ones
+    p = tmp_path / "rig.toml"
+    p.write_text("[track.fastening.clipped]\nk_z_n_per_m = 3.2e8\n")
+    cfg = load_config(p)
+    ref = load_config(None).track.fastening.clipped
+    got = cfg.track.fastening.clipped
+    assert got.k_z_n_per_m == 3.2e8
+    assert (got.k_x_n_per_m, got.k_y_n_per_m, got.c_z_ns_per_m) == (ref.k_x_n_per_m, ref.k_y_n_per_m, ref.c_z_ns_per_m)

@@ -166,6 +166,58 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_simulate(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    import numpy as np
+
+    from solver_bridge.rolling import simulate
+    from solver_bridge.roughness import RoughnessError
+    from solver_bridge.schema import ParameterError, validate
+
+    cfg = load_config(args.config)
+    if not args.duration > 0 or args.duration > 3600:
+        raise BadInput(f"--duration must be in (0, 3600] s, got {args.duration:g}")
+    if args.fs is not None:
+        sim = dataclasses.replace(cfg.simulation, output_rate_hz=float(args.fs))
+        try:
+            validate(sim, "simulation.")
+        except ParameterError as exc:
+            raise BadInput(f"--fs: {exc.reason}") from None
+        cfg = dataclasses.replace(cfg, simulation=sim)
+    out = Path(args.out)
+    if out.suffix != ".npz":
+        raise BadInput(f"{out}: --out must end in .npz")
+    if not out.parent.exists():
+        raise BadInput(f"{out}: directory {out.parent} does not exist")
+    last = [0.0]
+
+    def progress(done: int, total: int) -> None:
+        now = time.perf_counter()
+        if now - last[0] > 2.0 or done == total:
+            last[0] = now
+            _log(f"simulate: {done / cfg.simulation.output_rate_hz:.2f} / {total / cfg.simulation.output_rate_hz:.2f} s")
+
+    try:
+        res = simulate(cfg.rolling_inputs(), args.duration, progress=progress)
+    except ParameterError as exc:
+        raise BadInput(f"{exc.field}: {exc.reason}") from None
+    except RoughnessError as exc:
+        raise BadInput(str(exc)) from None
+    tmp = out.with_name(out.name + ".part.npz")
+    np.savez(tmp, **res.arrays)
+    tmp.replace(out)
+    s = res.summary
+    _log(f"simulate: {s['duration_s']:.3f} s simulated in {s['wall_s']:.2f} s (real-time factor {s['real_time_factor']:.2f}) -> {out}")
+    if args.json:
+        print(json.dumps(s))
+    else:
+        for w in s["wheels"]:  # type: ignore[union-attr]
+            mf = w["mean_force_n"]
+            print(f"wheel {w['wheel']}: mean Fx {mf['x']:.1f} N, Fy {mf['y']:.1f} N, Fz {mf['z']:.1f} N; contact lost in {w['contact_loss_samples']} samples")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="vtrack", description="Digital twin of the TU Delft V-Track test rig.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -198,6 +250,14 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--json", action="store_true")
     c.set_defaults(func=cmd_calibrate)
+
+    s = sub.add_parser("simulate", help="rolling simulation in-process, physical signals to an .npz file")
+    s.add_argument("--config", default=None, help="rig TOML file")
+    s.add_argument("--duration", type=float, default=1.0, help="simulated seconds (default 1)")
+    s.add_argument("--fs", type=float, default=None, help="output rate, Hz (default simulation.output_rate_hz, 51200)")
+    s.add_argument("--out", required=True, metavar="F.npz")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_simulate)
     return p
 
 

@@ -59,9 +59,10 @@ class RigConfig:
         return RollingInputs(self.track, self.wheel, self.condition, self.contact, self.roughness, self.simulation)
 
 
-# Configurations shipped with the package, usable as ``--config NAME`` (none yet: the
-# vertical calibration does not meet its targets with physically admissible values).
-PRESETS: dict[str, str] = {}
+# Configurations shipped with the package, usable as ``--config NAME``.
+# ``calibrated``: the published rig with the track fitted to the measured vertical hammer
+# peaks (``vtrack calibrate``, see the header of the file for the command and residuals).
+PRESETS: dict[str, str] = {"calibrated": "calibrated.toml"}
 
 
 def _preset_path(name: str) -> Path | None:

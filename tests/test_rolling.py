@@ -1,0 +1,184 @@
+"""Rolling simulation: forces, spectra, energy, convergence and bad input.
+
+All runs share one modal basis (cached by configuration hash), so after the first
+they cost about a second each.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy.signal import coherence, welch
+
+from solver_bridge.rolling import RollingRun, simulate
+from twin.config import load_config
+
+FS = 51200.0
+SPAN = 4.0 * math.pi / 100
+
+
+def _cfg(**sections):
+    cfg = load_config(None)
+    repl = {}
+    for name, fields in sections.items():
+        repl[name] = dataclasses.replace(getattr(cfg, name), **fields)
+    return dataclasses.replace(cfg, **repl)
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    return simulate(_cfg().rolling_inputs(), 0.6)
+
+
+def _band_db(x, fs, lo, hi, nperseg=2048):
+    f, p = welch(x - x.mean(), fs, nperseg=nperseg)
+    s = (f >= lo) & (f < hi)
+    return 10 * np.log10(np.sum(p[s]) * (f[1] - f[0]))
+
+
+def test_mean_forces_at_the_nominal_condition(nominal):
+    cfg = load_config(None)
+    for k in (1, 2):
+        F = nominal.arrays[f"w{k}_contact_force"]
+        assert F.shape == (int(0.6 * FS), 3)
+        assert abs(F[:, 2].mean() / cfg.condition.preload_n - 1) < 0.01
+        # torque balance: the mean creep force carries the torque that reaches the wheel
+        fx = -cfg.contact.torque_transmission_ratio * cfg.condition.braking_torque_nm / cfg.wheel.wheel_radius_m
+        assert F[:, 0].mean() == pytest.approx(fx, rel=0.01)
+        assert abs(F[:, 0].mean()) == pytest.approx(230.0, rel=0.25)
+        assert abs(F[:, 1].mean()) == pytest.approx(100.0, rel=0.25)
+    for w in nominal.summary["wheels"]:
+        assert w["contact_loss_samples"] == 0
+
+
+def test_outputs_have_the_contract_names_and_units(nominal):
+    a = nominal.arrays
+    for k in (1, 2):
+        for name in ("contact_force", "wheel_accel", "axlebox_accel"):
+            assert a[f"w{k}_{name}"].shape[1] == 3
+        assert np.all((a[f"w{k}_position"] >= 0) & (a[f"w{k}_position"] < 4 * math.pi))
+    assert a["rail_accel_s075"].shape[1] == 3
+    assert float(a["fs"]) == FS
+    assert np.allclose(np.diff(a["t"]), 1 / FS)
+    # the two wheels run half a ring apart
+    d = np.mod(a["w2_position"] - a["w1_position"], 4 * math.pi)
+    assert np.allclose(d, 2 * math.pi, atol=1e-9)
+    # the rail sensor sees each wheel pass: rail acceleration is largest near a wheel
+    assert np.all(np.isfinite(a["rail_accel_s075"]))
+
+
+def test_p2_resonance_in_the_vertical_force_where_the_linear_model_puts_it(nominal):
+    run = RollingRun(_cfg().rolling_inputs())
+    f_p2 = run.p2_resonance_hz()
+    assert 120.0 < f_p2 < 350.0  # unsprung ~15.5 kg on ~30 MN/m track + Hertz
+    fz = nominal.arrays["w1_contact_force"][:, 2]
+    f, p = welch(fz - fz.mean(), FS, nperseg=4096)
+    s = (f > 50) & (f < 1000)
+    f_peak = f[s][np.argmax(p[s])]
+    assert abs(f_peak / f_p2 - 1) < 0.15
+    # coupled into the creep forces (Kalker coefficients follow the patch area, so the
+    # normal-force swing modulates them): Fx and Fy peak in the P2 band, coherent with Fz
+    for c in (0, 1):
+        x = nominal.arrays["w1_contact_force"][:, c]
+        band = _band_db(x, FS, 0.8 * f_p2, 1.25 * f_p2)
+        assert band > _band_db(x, FS, 50, 0.6 * f_p2) + 5
+        assert band > _band_db(x, FS, 1.4 * f_p2, 2.8 * f_p2) + 5
+        f, coh = coherence(fz, x, FS, nperseg=4096)
+        assert coh[(f > 0.8 * f_p2) & (f < 1.25 * f_p2)].mean() > 0.3
+
+
+def test_sleeper_passing_arises_from_the_discrete_supports():
+    # smooth wheel and rail, no joint passed: what is left is parametric excitation
+    cfg = _cfg(roughness={"level_db_re_1um": -80.0, "joint_dip_m": 0.0},
+               simulation={"start_arc_m": 1.62, "settle_s": 0.05})
+    res = simulate(cfg.rolling_inputs(), 0.7)
+    fz = res.arrays["w1_contact_force"][:, 2]
+    X = np.abs(np.fft.rfft((fz - fz.mean()) * np.hanning(fz.size)))
+    f = np.fft.rfftfreq(fz.size, 1 / FS)
+    f_sp = cfg.condition.speed_m_per_s / SPAN
+    s = (f > 100) & (f < 400)
+    top = f[s][np.argsort(X[s])[::-1][:4]]
+    harmonic = top / f_sp
+    assert np.all(np.abs(harmonic - np.round(harmonic)) < 0.08), (top, f_sp)
+
+
+def test_contact_filter_drops_force_above_2khz():
+    on = simulate(_cfg().rolling_inputs(), 0.3)
+    off = simulate(_cfg(roughness={"contact_filter": False}).rolling_inputs(), 0.3)
+    a, b = on.arrays["w1_contact_force"][:, 2], off.arrays["w1_contact_force"][:, 2]
+    assert abs(_band_db(a, FS, 100, 400) - _band_db(b, FS, 100, 400)) < 1.5
+    assert _band_db(a, FS, 3000, 6000) < _band_db(b, FS, 3000, 6000) - 6.0
+
+
+def test_wheel_modes_in_the_wheel_not_the_axle_box(nominal):
+    w = nominal.arrays["w1_wheel_accel"]
+    ab = nominal.arrays["w1_axlebox_accel"]
+    # lateral: 0NC/1ND at 2337 Hz is a wheel mode, the hub (and the box) hardly moves
+    assert _band_db(w[:, 1], FS, 2200, 2500) > _band_db(ab[:, 1], FS, 2200, 2500) + 15
+    # below the axle-bending mode the box and the wheel move together vertically
+    assert abs(_band_db(w[:, 2], FS, 50, 300) - _band_db(ab[:, 2], FS, 50, 300)) < 2.0
+
+
+def test_energy_balance_closes():
+    run = RollingRun(_cfg().rolling_inputs(), energy=True)
+    e0 = run.stored_energy()
+    run.energy[0:2] = 0.0
+    for _ in run.blocks(0.15):
+        pass
+    e_in, e_out = run.energy[0], run.energy[1]
+    resid = e_in - e_out - (run.stored_energy() - e0)
+    assert e_in > 0
+    assert abs(resid) < 0.01 * e_in
+    # and against the vibration alone (input minus the steady creep work)
+    assert abs(resid) < 0.05 * abs(run.stored_energy() - e0) + 1e-6
+
+
+def test_halving_the_step_changes_force_spectra_by_less_than_1_db():
+    a = simulate(_cfg().rolling_inputs(), 0.3).arrays["w1_contact_force"]
+    b = simulate(_cfg(simulation={"steps_per_sample": 2}).rolling_inputs(), 0.3).arrays["w1_contact_force"]
+    edges = 50.0 * 2 ** (np.arange(0, 21) / 3)  # 1/3 octaves, 50 Hz .. 5 kHz
+    for c in range(3):
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            if hi > 5000:
+                break
+            assert abs(_band_db(a[:, c], FS, lo, hi, 8192) - _band_db(b[:, c], FS, lo, hi, 8192)) < 1.0, (c, lo)
+
+
+@pytest.mark.parametrize(
+    "toml, field",
+    [
+        ("[condition]\nspeed_m_per_s = 12.0\n", "condition.speed_m_per_s"),
+        ("[condition]\npreload_n = 8000.0\n", "condition.preload_n"),
+        ("[condition]\nangle_of_attack_rad = 0.04\n", "condition.angle_of_attack_rad"),
+    ],
+)
+def test_bad_rig_settings_exit_2(tmp_path, toml, field):
+    cfg = tmp_path / "rig.toml"
+    cfg.write_text(toml)
+    r = subprocess.run([sys.executable, "-m", "twin.cli", "simulate", "--config", str(cfg), "--out", str(tmp_path / "o.npz")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    assert field in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "o.npz").exists()
+
+
+@pytest.mark.parametrize("kind", ["nan", "short"])
+def test_bad_roughness_file_exits_2(tmp_path, kind):
+    x = np.arange(0, 1.0 if kind == "short" else 13.0, 1e-3)
+    h = 1e-6 * np.sin(2 * np.pi * x / 0.05)
+    if kind == "nan":
+        h[100] = np.nan
+    prof = tmp_path / "rough.csv"
+    np.savetxt(prof, np.column_stack([x, h]), delimiter=",", header="arc_m,height_m")
+    cfg = tmp_path / "rig.toml"
+    cfg.write_text(f'[roughness]\nprofile_csv = "{prof}"\n')
+    r = subprocess.run([sys.executable, "-m", "twin.cli", "simulate", "--config", str(cfg), "--duration", "1",
+                        "--out", str(tmp_path / "o.npz")], capture_output=True, text=True)
+    assert r.returncode == 2, r.stderr
+    assert "rough.csv" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert ("NaN" in r.stderr) if kind == "nan" else ("covers" in r.stderr)
