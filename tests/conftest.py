@@ -25,6 +25,13 @@ def default_model():
     return assemble(TrackParameters())
 
 
+@pytest.fixture(scope="session")
+def _session_cache(tmp_path_factory):
+    # one cache for the whole session: tests never see a user's cache, but the modal
+    # basis of the default track (about 15 s to build) is built once, not per test
+    return tmp_path_factory.mktemp("vtrack-cache")
+
+
 @pytest.fixture(autouse=True)
-def _isolated_cache(tmp_path, monkeypatch):
-    monkeypatch.setenv("VTRACK_CACHE", str(tmp_path / "cache"))
+def _isolated_cache(_session_cache, monkeypatch):
+    monkeypatch.setenv("VTRACK_CACHE", str(_session_cache))

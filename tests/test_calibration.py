@@ -87,7 +87,7 @@ def test_calibration_recovers_a_known_pad_stiffness():
 def test_calibration_from_published_parameters_reaches_targets():
     from conftest import REFERENCE
 
-    res = calibrate(TrackParameters(), load_targets(REFERENCE, "z"), max_evaluations=60, global_samples=64)
+    res = calibrate(TrackParameters(), load_targets(REFERENCE, "z"), max_evaluations=70, global_samples=96, seed=1)
     d = res.as_dict()
     assert d["max_abs_error_pct"] < 5 and d["mean_abs_error_pct"] <= 3
 

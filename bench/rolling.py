@@ -1,0 +1,136 @@
+"""Rolling-simulation benchmark: real-time factor, peak memory, and the spectra plots.
+
+Run: ``.venv/bin/python bench/rolling.py [--duration 4]`` (one core: the kernel is
+single-threaded; numpy/BLAS threads are pinned to 1). Writes ``bench/out/rolling_*.png``
+and the "Rolling simulation (issue 3)" section of BENCHMARKS.md.
+Target (issue 3): real-time factor >= 10 for the default configuration (two wheels,
+three directions, 10 kHz bandwidth); peak memory <= 2 GB.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import platform  # noqa: E402
+import resource  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--duration", type=float, default=4.0)
+    args = ap.parse_args()
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from scipy.signal import welch
+
+    from solver_bridge.rolling import RollingRun, simulate
+    from twin.config import load_config
+
+    cfg = load_config(None)
+    t = time.perf_counter()
+    res = simulate(cfg.rolling_inputs(), 0.05)  # builds (or loads) the modal basis, compiles
+    t_prep = time.perf_counter() - t
+    t = time.perf_counter()
+    res = simulate(cfg.rolling_inputs(), args.duration)
+    t_run = time.perf_counter() - t
+    s = res.summary
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    run = RollingRun(cfg.rolling_inputs())
+    f_p2 = run.p2_resonance_hz()
+    a = res.arrays
+    fs = float(a["fs"])
+    out = ROOT / "bench" / "out"
+    out.mkdir(parents=True, exist_ok=True)
+    f_sp = cfg.condition.speed_m_per_s / (cfg.track.layout.circumference_m / cfg.track.layout.n_sleepers)
+
+    fig, axs = plt.subplots(3, 1, figsize=(8, 9), sharex=True)
+    for c, name in enumerate("xyz"):
+        for k in (1, 2):
+            x = a[f"w{k}_contact_force"][:, c]
+            f, p = welch(x - x.mean(), fs, nperseg=8192)
+            axs[c].loglog(f[1:], p[1:], lw=0.8, label=f"wheel {k}")
+        axs[c].axvline(f_p2, color="k", ls="--", lw=0.8, label=f"P2 (linear model) {f_p2:.0f} Hz")
+        axs[c].axvline(2000, color="r", ls=":", lw=0.8, label="contact-filter drop ~2 kHz")
+        axs[c].set_ylabel(f"F{name} PSD [N^2/Hz]")
+        axs[c].set_xlim(10, 10000)
+    axs[0].legend(fontsize=7)
+    axs[-1].set_xlabel("frequency [Hz]")
+    fig.suptitle(f"Contact force, nominal condition, {args.duration:g} s")
+    fig.tight_layout()
+    fig.savefig(out / "rolling_contact_force_psd.png", dpi=120)
+
+    fig, axs = plt.subplots(3, 1, figsize=(8, 9), sharex=True)
+    for c, name in enumerate("xyz"):
+        for key, lab in (("w1_wheel_accel", "wheel (tread)"), ("w1_axlebox_accel", "axle box")):
+            f, p = welch(a[key][:, c], fs, nperseg=4096)
+            axs[c].loglog(f[1:], p[1:], lw=0.8, label=lab)
+        for fm, lab in ((1235, "axle bending"), (2337, "0NC/1ND"), (4143, "0NC/2ND"), (8127, "1NC/0ND")):
+            axs[c].axvline(fm, color="grey", ls=":", lw=0.7)
+        axs[c].set_ylabel(f"a{name} PSD [(m/s2)^2/Hz]")
+        axs[c].set_xlim(20, 10000)
+    axs[0].legend(fontsize=7)
+    axs[-1].set_xlabel("frequency [Hz] (dotted: published wheel modes)")
+    fig.tight_layout()
+    fig.savefig(out / "rolling_wheel_vs_axlebox.png", dpi=120)
+
+    x = a["w1_contact_force"][:, 2]
+    X = np.abs(np.fft.rfft((x - x.mean()) * np.hanning(x.size))) / x.size
+    f = np.fft.rfftfreq(x.size, 1 / fs)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.semilogy(f, X, lw=0.6)
+    for h in range(1, 15):
+        ax.axvline(h * f_sp, color="r", lw=0.5, alpha=0.5)
+    ax.set_xlim(0, 450)
+    ax.set_xlabel(f"frequency [Hz] (red: sleeper passing {f_sp:.1f} Hz and harmonics)")
+    ax.set_ylabel("|Fz| spectrum [N]")
+    fig.tight_layout()
+    fig.savefig(out / "rolling_sleeper_passing.png", dpi=120)
+
+    lines = [
+        "## Rolling simulation (issue 3)",
+        "",
+        f"Command: `.venv/bin/python bench/rolling.py --duration {args.duration:g}` on {platform.machine()}, one core "
+        f"(numba kernel, BLAS pinned to 1 thread), Python {platform.python_version()}.",
+        "",
+        "| what | value | target |",
+        "|---|---|---|",
+        f"| track modes kept / below {cfg.simulation.modal_fmax_hz:.0f} Hz | {s['track_modes']} / {s['track_modes_below_fmax']} | - |",
+        f"| integration step | {s['dt_s'] * 1e6:.2f} us (output {fs:.0f} Hz) | - |",
+        f"| preparation (modal basis from cache, compile from cache) | {t_prep:.1f} s | - |",
+        f"| {args.duration:g} s simulated, two wheels, x/y/z | {s['wall_s']:.2f} s wall | - |",
+        f"| real-time factor | {s['real_time_factor']:.2f}x | >= 10x |",
+        f"| peak memory (max RSS) | {peak_mb:.0f} MB | <= 2048 MB |",
+        f"| P2 (linear model at the contact) | {f_p2:.0f} Hz | - |",
+        "",
+        "Plots: `bench/out/rolling_contact_force_psd.png`, `rolling_wheel_vs_axlebox.png`, "
+        "`rolling_sleeper_passing.png`.",
+        "",
+    ]
+    text = "\n".join(lines)
+    print(text)
+    print(f"(total wall {t_run:.1f} s)")
+    bm = ROOT / "BENCHMARKS.md"
+    old = bm.read_text()
+    start = old.find("## Rolling simulation (issue 3)")
+    if start >= 0:
+        end = old.find("\n## ", start + 5)
+        old = old[:start] + (old[end + 1:] if end >= 0 else "")
+    bm.write_text(old.rstrip() + "\n\n" + text)
+
+
+if __name__ == "__main__":
+    main()
