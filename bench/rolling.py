@@ -41,8 +41,22 @@ def main() -> None:
     from twin.config import load_config
 
     cfg = load_config(None)
+    # cold: build the modal basis in a child process with an empty cache (time, memory)
+    import json
+    import subprocess
+    import tempfile
+
+    cache = tempfile.mkdtemp(prefix="vtrack-bench-")
+    os.environ["VTRACK_CACHE"] = cache
+    child = (
+        "import json, resource, time; from twin.config import load_config; from solver_bridge.rolling import RollingRun;"
+        "t = time.perf_counter(); r = RollingRun(load_config(None).rolling_inputs());"
+        "print(json.dumps({'s': time.perf_counter() - t, 'mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))"
+    )
+    cold = json.loads(subprocess.run([sys.executable, "-c", child], cwd=ROOT, capture_output=True, text=True,
+                                     check=True).stdout.strip().splitlines()[-1])
     t = time.perf_counter()
-    res = simulate(cfg.rolling_inputs(), 0.05)  # builds (or loads) the modal basis, compiles
+    res = simulate(cfg.rolling_inputs(), 0.05)  # loads the modal basis from the cache, compiles
     t_prep = time.perf_counter() - t
     t = time.perf_counter()
     res = simulate(cfg.rolling_inputs(), args.duration)
@@ -110,10 +124,11 @@ def main() -> None:
         "|---|---|---|",
         f"| track modes kept / below {cfg.simulation.modal_fmax_hz:.0f} Hz | {s['track_modes']} / {s['track_modes_below_fmax']} | - |",
         f"| integration step | {s['dt_s'] * 1e6:.2f} us (output {fs:.0f} Hz) | - |",
-        f"| preparation (modal basis from cache, compile from cache) | {t_prep:.1f} s | - |",
+        f"| modal basis, cold (Craig-Bampton modes to {cfg.simulation.modal_fmax_hz:.0f} Hz, one-off, cached) | {cold['s']:.0f} s, peak {cold['mb']:.0f} MB | - |",
+        f"| preparation from the cache (basis, compiled kernel) | {t_prep:.1f} s | - |",
         f"| {args.duration:g} s simulated, two wheels, x/y/z | {s['wall_s']:.2f} s wall | - |",
         f"| real-time factor | {s['real_time_factor']:.2f}x | >= 10x |",
-        f"| peak memory (max RSS) | {peak_mb:.0f} MB | <= 2048 MB |",
+        f"| peak memory of the run (max RSS, basis cached) | {peak_mb:.0f} MB | <= 2048 MB |",
         f"| P2 (linear model at the contact) | {f_p2:.0f} Hz | - |",
         "",
         "Plots: `bench/out/rolling_contact_force_psd.png`, `rolling_wheel_vs_axlebox.png`, "
