@@ -65,29 +65,48 @@ def knot_shape(arc, circ, elem_start, elem_len, elem_nodes, rail_shapes, h, out)
     head_weights_nb(xi, elem_len[e], h, w)
     a = elem_nodes[e, 0]
     b = elem_nodes[e, 1]
-    nm = rail_shapes.shape[2]
+    _combine_rows(w, rail_shapes[a], rail_shapes[b], out)
+
+
+@njit(cache=True, fastmath=True)
+def _combine_rows(w, ra, rb, out):
+    """out[c] = sum_d w[c, d] ra[d] + w[c, 6 + d] rb[d], skipping zero weights."""
+    nm = ra.shape[1]
     for c in range(3):
+        oc = out[c]
         for m in range(nm):
-            acc = 0.0
-            for d in range(6):
-                acc += w[c, d] * rail_shapes[a, d, m] + w[c, 6 + d] * rail_shapes[b, d, m]
-            out[c, m] = acc
+            oc[m] = 0.0
+        for d in range(6):
+            wa = w[c, d]
+            wb = w[c, 6 + d]
+            if wa != 0.0:
+                r = ra[d]
+                for m in range(nm):
+                    oc[m] += wa * r[m]
+            if wb != 0.0:
+                r = rb[d]
+                for m in range(nm):
+                    oc[m] += wb * r[m]
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True)
 def knot_compliance(shape, b1q, b1v, gq, gv):
     """Instantaneous compliance of the track at a knot: G = sum_m B1_m phi phi^T."""
     nm = shape.shape[1]
     for i in range(3):
-        for j in range(3):
+        si = shape[i]
+        for j in range(i, 3):
+            sj = shape[j]
             aq = 0.0
             av = 0.0
             for m in range(nm):
-                p = shape[i, m] * shape[j, m]
+                p = si[m] * sj[m]
                 aq += b1q[m] * p
                 av += b1v[m] * p
             gq[i, j] = aq
             gv[i, j] = av
+            gq[j, i] = aq
+            gv[j, i] = av
 
 
 @njit(cache=True)
@@ -125,12 +144,31 @@ def contact_law(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, d0ref, out)
 
 
 @njit(cache=True)
-def solve_contact(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, d0ref):
-    """Newton on F - law(F) = 0 (finite-difference Jacobian, 3 x 3)."""
-    g = np.empty(3)
-    gp = np.empty(3)
-    J = np.empty((3, 3))
-    R = np.empty(3)
+def _solve3(J, R, out):
+    """out = J^-1 R for a 3 x 3 system (Cramer's rule; J is close to identity here)."""
+    a, b, c = J[0, 0], J[0, 1], J[0, 2]
+    d, e, f = J[1, 0], J[1, 1], J[1, 2]
+    g, h, i = J[2, 0], J[2, 1], J[2, 2]
+    A = e * i - f * h
+    B = -(d * i - f * g)
+    C = d * h - e * g
+    det = a * A + b * B + c * C
+    inv = 1.0 / det
+    out[0] = (A * R[0] + (c * h - b * i) * R[1] + (b * f - c * e) * R[2]) * inv
+    out[1] = (B * R[0] + (a * i - c * g) * R[1] + (c * d - a * f) * R[2]) * inv
+    out[2] = (C * R[0] + (b * g - a * h) * R[1] + (a * e - b * d) * R[2]) * inv
+
+
+@njit(cache=True)
+def solve_contact(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, d0ref, work):
+    """Newton on F - law(F) = 0 (finite-difference Jacobian, 3 x 3); ``work`` is a
+    (6, 3) scratch array so the step allocates nothing."""
+    g = work[0]
+    gp = work[1]
+    R = work[2]
+    dF = work[3]
+    J = work[4:7]
+    work[8, 0] += 1.0
     delta = 0.0
     for it in range(30):
         delta = contact_law(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, d0ref, g)
@@ -147,11 +185,12 @@ def solve_contact(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, d0ref):
             F[j] = old
             for i in range(3):
                 J[i, j] = (1.0 if i == j else 0.0) - (gp[i] - g[i]) / hj
-        dF = np.linalg.solve(J, R)
+        _solve3(J, R, dF)
         for i in range(3):
             F[i] -= dF[i]
         if F[2] < 0.0:
             F[2] = 0.0
+    work[8, 1] += it + 1  # Newton iterations (diagnostics)
     return delta
 
 
@@ -219,6 +258,126 @@ def _sensor(shape, fm, qd, q, two_zw, omega2, out, o):
     out[o, 2] = a2
 
 
+@njit(cache=True, fastmath=True)
+def _pass1(q, qd, fm, p11, p12, p21, p22, b0q, b0v, qp, vp, sa, sb, al, ph, out):
+    """Predicted modal state (stored in qp, vp) fused with the first wheel's contact
+    point: ph = sa + al (sb - sa) per component; out = (ux, uy, uz, vx, vy)."""
+    ux = 0.0
+    uy = 0.0
+    uz = 0.0
+    vx = 0.0
+    vy = 0.0
+    sa0 = sa[0]
+    sa1 = sa[1]
+    sa2 = sa[2]
+    sb0 = sb[0]
+    sb1 = sb[1]
+    sb2 = sb[2]
+    ph0 = ph[0]
+    ph1 = ph[1]
+    ph2 = ph[2]
+    for m in range(q.size):
+        qn = p11[m] * q[m] + p12[m] * qd[m] + b0q[m] * fm[m]
+        vn = p21[m] * q[m] + p22[m] * qd[m] + b0v[m] * fm[m]
+        qp[m] = qn
+        vp[m] = vn
+        a0 = sa0[m] + al * (sb0[m] - sa0[m])
+        a1 = sa1[m] + al * (sb1[m] - sa1[m])
+        a2 = sa2[m] + al * (sb2[m] - sa2[m])
+        ph0[m] = a0
+        ph1[m] = a1
+        ph2[m] = a2
+        ux += a0 * qn
+        uy += a1 * qn
+        uz += a2 * qn
+        vx += a0 * vn
+        vy += a1 * vn
+    out[0] = ux
+    out[1] = uy
+    out[2] = uz
+    out[3] = vx
+    out[4] = vy
+
+
+@njit(cache=True, fastmath=True)
+def _pass1b(qp, vp, sa, sb, al, ph, out):
+    """The second wheel's contact point from the predicted state."""
+    ux = 0.0
+    uy = 0.0
+    uz = 0.0
+    vx = 0.0
+    vy = 0.0
+    sa0 = sa[0]
+    sa1 = sa[1]
+    sa2 = sa[2]
+    sb0 = sb[0]
+    sb1 = sb[1]
+    sb2 = sb[2]
+    ph0 = ph[0]
+    ph1 = ph[1]
+    ph2 = ph[2]
+    for m in range(qp.size):
+        qn = qp[m]
+        vn = vp[m]
+        a0 = sa0[m] + al * (sb0[m] - sa0[m])
+        a1 = sa1[m] + al * (sb1[m] - sa1[m])
+        a2 = sa2[m] + al * (sb2[m] - sa2[m])
+        ph0[m] = a0
+        ph1[m] = a1
+        ph2[m] = a2
+        ux += a0 * qn
+        uy += a1 * qn
+        uz += a2 * qn
+        vx += a0 * vn
+        vy += a1 * vn
+    out[0] = ux
+    out[1] = uy
+    out[2] = uz
+    out[3] = vx
+    out[4] = vy
+
+
+@njit(cache=True, fastmath=True)
+def _update_sensor(ph, F, qp, vp, b1q, b1v, two_zw, omega2, sensor, fm, q, qd, out, o):
+    """End-of-step modal forces and state, the track's damping power, and the rail
+    sensor's acceleration (written to out[o])."""
+    f0 = F[0, 0]
+    f1 = F[0, 1]
+    f2 = F[0, 2]
+    g0 = F[1, 0]
+    g1 = F[1, 1]
+    g2 = F[1, 2]
+    p0 = ph[0]
+    p1 = ph[1]
+    p2 = ph[2]
+    p3 = ph[3]
+    p4 = ph[4]
+    p5 = ph[5]
+    s0 = sensor[0]
+    s1 = sensor[1]
+    s2 = sensor[2]
+    d = 0.0
+    a0 = 0.0
+    a1 = 0.0
+    a2 = 0.0
+    for m in range(qp.size):
+        f = -(p0[m] * f0 + p1[m] * f1 + p2[m] * f2 + p3[m] * g0 + p4[m] * g1 + p5[m] * g2)
+        fm[m] = f
+        vn = vp[m] + b1v[m] * f
+        qn = qp[m] + b1q[m] * f
+        q[m] = qn
+        qd[m] = vn
+        d += two_zw[m] * vn * vn
+        a = f - two_zw[m] * vn - omega2[m] * qn
+        a0 += s0[m] * a
+        a1 += s1[m] * a
+        a2 += s2[m] * a
+    out[o, 0] = a0
+    out[o, 1] = a1
+    out[o, 2] = a2
+    return d
+
+
 @njit(cache=True)
 def advance(
     n_out, sub, dt, v, circ, knot_m,
@@ -244,6 +403,8 @@ def advance(
     phi = np.empty((3 * nw, nm))
     ur = np.zeros((nw, 3))
     vr = np.zeros((nw, 3))
+    acc5 = np.empty(5)
+    work = np.zeros((9, 3))
     Xp = np.empty((nw, nx))
     dp = np.empty(3)
     wp = np.empty(3)
@@ -265,13 +426,23 @@ def advance(
                                head_h, shape_b[k])
                     knot_compliance(shape_b[k], b1q, b1v, gq_b[k], gv_b[k])
             # pass 1: predicted track state and contact-point rail motion
-            _predict(q, qd, fm, p11, p12, p21, p22, b0q, b0v, qp, vp)
-            for k in range(nw):
+            al0 = (s_arc[0] - knot_idx[0] * knot_m) / knot_m
+            _pass1(q, qd, fm, p11, p12, p21, p22, b0q, b0v, qp, vp, shape_a[0], shape_b[0], al0, phi[0:3], acc5)
+            ur[0, 0] = acc5[0]
+            ur[0, 1] = acc5[1]
+            ur[0, 2] = acc5[2]
+            vr[0, 0] = acc5[3]
+            vr[0, 1] = acc5[4]
+            vr[0, 2] = 0.0  # the vertical contact needs displacement only
+            for k in range(1, nw):
                 al = (s_arc[k] - knot_idx[k] * knot_m) / knot_m
-                for c in range(3):
-                    au, av = _interp_dot(shape_a[k, c], shape_b[k, c], al, qp, vp, phi[3 * k + c])
-                    ur[k, c] = au
-                    vr[k, c] = av
+                _pass1b(qp, vp, shape_a[k], shape_b[k], al, phi[3 * k:3 * k + 3], acc5)
+                ur[k, 0] = acc5[0]
+                ur[k, 1] = acc5[1]
+                ur[k, 2] = acc5[2]
+                vr[k, 0] = acc5[3]
+                vr[k, 1] = acc5[4]
+                vr[k, 2] = 0.0
             # contacts
             p_in = 0.0
             d_creep = 0.0
@@ -303,9 +474,8 @@ def advance(
                         gva = gv_a[k, i, j] + al * (gv_b[k, i, j] - gv_a[k, i, j])
                         Hq[i, j] = hq + gqa
                         Hv[i, j] = hv + gva
-                Fk = F[k].copy()
-                delta = solve_contact(Fk, dp, wp, Hq, Hv, rough[k, step], c_h, f11, f22, mu, psi, v, d0ref)
-                F[k, :] = Fk
+                Fk = F[k]
+                delta = solve_contact(Fk, dp, wp, Hq, Hv, rough[k, step], c_h, f11, f22, mu, psi, v, d0ref, work)
                 out_delta[k, o] = delta
                 for i in range(nx):
                     acc = Xp[k, i]
@@ -321,7 +491,7 @@ def advance(
                 energy[4 + k] = sx
                 energy[6 + k] = sy
             # pass 2: modal forces at the end of the step, state update
-            dtrack = _update(phi, F, qp, vp, b1q, b1v, two_zw, fm, q, qd)
+            dtrack = _update_sensor(phi, F, qp, vp, b1q, b1v, two_zw, omega2, sensor_shape, fm, q, qd, out_rail, o)
             # energy bookkeeping (rates at the end of the step, trapezoid in time)
             p_in = 0.0
             d_w = 0.0
@@ -355,8 +525,7 @@ def advance(
             energy[9] = rate_in
             energy[10] = rate_out
             step += 1
-        # outputs at the end of the sample
-        _sensor(sensor_shape, fm, qd, q, two_zw, omega2, out_rail, o)
+        # outputs at the end of the sample (the rail sensor was written by the update)
         for k in range(nw):
             for c in range(3):
                 out_f[k, o, c] = F[k, c]
@@ -382,4 +551,5 @@ def advance(
                     mz += Minv_rows[c, l] * zdd[l]
                 out_abacc[k, o, c] = mz
             out_arc[k, o] = s_arc[k]
+    energy[2] = work[8, 1] / max(work[8, 0], 1.0)  # mean Newton iterations per contact solve
     return step
