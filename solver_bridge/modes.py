@@ -87,11 +87,14 @@ def eigen_slices(model: TrackModel, fmax_hz: float, k: int = _SLICE_K) -> tuple[
 
 
 def craig_bampton_modes(
-    model: TrackModel, fmax_hz: float, cutoff_factor: float = 2.0
+    model: TrackModel, fmax_hz: float, cutoff_factor: float = 2.0, low_memory: bool = False
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """All eigenpairs below ``fmax_hz`` via Craig-Bampton reduction of the sleepers.
 
     Returns (omega^2 ascending, M-normalised shapes over the full model's DOFs).
+    ``low_memory`` computes only the wanted eigenvectors (MRRR on a value window) instead
+    of the whole spectrum by divide and conquer: slower, but it needs about half the
+    memory, which keeps a cold rolling run under 2 GB.
     """
     import scipy.linalg as sla
     import scipy.sparse as sp
@@ -129,21 +132,36 @@ def craig_bampton_modes(
         rows.append(rr.ravel()); cols.append(cc.ravel()); vals.append(phi_s.ravel())
         n_col += nq
     T = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(model.ndof, n_col))
-    kr = (T.T @ K @ T).toarray()
-    mr = (T.T @ M @ T).toarray()
-    kr = 0.5 * (kr + kr.T)
-    mr = 0.5 * (mr + mr.T)
-    # standard form with the Cholesky factor of M
-    L = sla.cholesky(mr, lower=True, overwrite_a=True, check_finite=False)
-    a = sla.solve_triangular(L, kr, lower=True, overwrite_b=True, check_finite=False)
-    a = sla.solve_triangular(L, a.T, lower=True, overwrite_b=True, check_finite=False)
-    a = 0.5 * (a + a.T)
+    if low_memory:
+        # Fortran order throughout, so LAPACK/BLAS work in place (no n^2 copies)
+        from scipy.linalg.blas import dtrsm
+
+        mr = (T.T @ M @ T).toarray(order="F")
+        L = sla.cholesky(mr, lower=True, overwrite_a=True, check_finite=False)
+        del mr
+        a = (T.T @ K @ T).toarray(order="F")
+        a = dtrsm(1.0, L, a, side=0, lower=1, trans_a=0, overwrite_b=1)  # L^-1 K
+        a = dtrsm(1.0, L, a, side=1, lower=1, trans_a=1, overwrite_b=1)  # (L^-1 K) L^-T
+    else:
+        kr = (T.T @ K @ T).toarray()
+        mr = (T.T @ M @ T).toarray()
+        kr = 0.5 * (kr + kr.T)
+        mr = 0.5 * (mr + mr.T)
+        # standard form with the Cholesky factor of M
+        L = sla.cholesky(mr, lower=True, overwrite_a=True, check_finite=False)
+        a = sla.solve_triangular(L, kr, lower=True, overwrite_b=True, check_finite=False)
+        a = sla.solve_triangular(L, a.T, lower=True, overwrite_b=True, check_finite=False)
     lam_max = (2 * np.pi * fmax_hz) ** 2
-    # divide and conquer on the whole spectrum is faster here than MRRR on a window:
-    # the reduced problem is only a few times larger than the number of modes wanted
-    lam, y = sla.eigh(a, driver="evd", overwrite_a=True, check_finite=False)
-    keep = lam <= lam_max
-    lam, y = lam[keep], y[:, keep]
+    if low_memory:
+        # symmetric up to round-off; eigh reads the lower triangle only
+        lam, y = sla.eigh(a, driver="evr", subset_by_value=(-np.inf, lam_max), overwrite_a=True, check_finite=False)
+    else:
+        a = 0.5 * (a + a.T)
+        # divide and conquer on the whole spectrum is faster here than MRRR on a window:
+        # the reduced problem is only a few times larger than the number of modes wanted
+        lam, y = sla.eigh(a, driver="evd", overwrite_a=True, check_finite=False)
+        keep = lam <= lam_max
+        lam, y = lam[keep], y[:, keep]
     q = sla.solve_triangular(L, y, lower=True, trans="T", overwrite_b=True, check_finite=False)
     return lam, np.asarray(T @ q)
 

@@ -123,7 +123,7 @@ def modal_track(model: TrackModel, fmax_hz: float, rail_share_min: float, use_ca
                                   int(z["n_total"]))
         except (OSError, KeyError, ValueError):
             pass
-    lam, phi = craig_bampton_modes(model, fmax_hz)
+    lam, phi = craig_bampton_modes(model, fmax_hz, low_memory=True)
     omega = np.sqrt(np.maximum(lam, 0.0))
     n_total = omega.size
     # kinetic share of the rail and diagonal modal damping

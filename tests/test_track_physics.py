@@ -133,3 +133,14 @@ def test_joints_break_the_ring_comb(default_model):
     r1 = np.abs(point_receptance(m_soft, b1, b1, f))
     r2 = np.abs(point_receptance(m_stiff, b2, b2, f))
     assert np.max(np.abs(np.log(r1 / r2))) > 0.05
+
+
+def test_low_memory_mode_solver_gives_the_same_modes(default_model):
+    from solver_bridge.modes import craig_bampton_modes
+
+    l1, p1 = craig_bampton_modes(default_model, 1500.0)
+    l2, p2 = craig_bampton_modes(default_model, 1500.0, low_memory=True)
+    assert l1.size == l2.size
+    assert np.allclose(np.sqrt(l2), np.sqrt(l1), rtol=1e-8)
+    M = default_model.mass()
+    assert np.allclose(p2.T @ (M @ p2), np.eye(l2.size), atol=1e-9)
