@@ -63,6 +63,7 @@ class Block:
     contact_force_n: NDArray[np.float64]  # (2, n, 3) force on the wheel
     wheel_accel_m_s2: NDArray[np.float64]  # (2, n, 3) tread point next to the contact
     axlebox_accel_m_s2: NDArray[np.float64]  # (2, n, 3)
+    wheel_centre_accel_m_s2: NDArray[np.float64]  # (2, n, 3) rigid-body acceleration of the wheel
     position_m: NDArray[np.float64]  # (2, n) distance rolled from sleeper 1's arc, unwrapped
     rail_accel_m_s2: NDArray[np.float64]  # (n, 3) head of the rail above the sensor sleeper
     penetration_m: NDArray[np.float64]  # (2, n) Hertz approach; <= 0 is loss of contact
@@ -305,6 +306,7 @@ class RollingRun:
             out_f = np.empty((N_WHEELS, n, 3))
             out_w = np.empty((N_WHEELS, n, 3))
             out_ab = np.empty((N_WHEELS, n, 3))
+            out_wc = np.empty((N_WHEELS, n, 3))
             out_arc = np.empty((N_WHEELS, n))
             out_rail = np.empty((n, 3))
             out_delta = np.empty((N_WHEELS, n))
@@ -318,14 +320,14 @@ class RollingRun:
                 self.wa.K, self.wa.C, self.wa.W, self.dvec,
                 self.patch.c_hertz, self.law.f11, self.law.f22, self.law.mu, self.psi, self.patch.delta_m,
                 np.ascontiguousarray(rough[:, :nsteps]), np.ascontiguousarray(r_dt),
-                out_f, out_w, out_ab, out_arc, out_rail, out_delta, self.energy,
+                out_f, out_w, out_ab, out_wc, out_arc, out_rail, out_delta, self.energy,
             )
             t = self.t + np.arange(1, n + 1) / self.fs
             self.t += n / self.fs
             self.step += nsteps
             done += n
             self.contact_loss_samples += np.sum(out_delta <= 0.0, axis=1)
-            yield Block(t, out_f, out_w, out_ab, out_arc, out_rail, out_delta)
+            yield Block(t, out_f, out_w, out_ab, out_wc, out_arc, out_rail, out_delta)
 
     def blocks(self, duration_s: float, block_samples: int = 4096) -> Iterator[Block]:
         """Advance ``duration_s`` of output, in blocks of ``block_samples``."""
@@ -406,6 +408,7 @@ def simulate(inputs: RollingInputs, duration_s: float, progress=None, use_cache:
     f = cat("contact_force_n", 1)
     wacc = cat("wheel_accel_m_s2", 1)
     ab = cat("axlebox_accel_m_s2", 1)
+    wc = cat("wheel_centre_accel_m_s2", 1)
     pos = cat("position_m", 1)
     rail = cat("rail_accel_m_s2", 0)
     delta = cat("penetration_m", 1)
@@ -420,6 +423,7 @@ def simulate(inputs: RollingInputs, duration_s: float, progress=None, use_cache:
         arrays[f"w{k + 1}_contact_force"] = f[k]
         arrays[f"w{k + 1}_wheel_accel"] = wacc[k]
         arrays[f"w{k + 1}_axlebox_accel"] = ab[k]
+        arrays[f"w{k + 1}_wheel_centre_accel"] = wc[k]
         arrays[f"w{k + 1}_position"] = arc
         arrays[f"w{k + 1}_sleeper"] = (np.argmin(d, axis=1) + 1).astype(np.int64)
         arrays[f"w{k + 1}_lap"] = np.floor(pos[k] / C).astype(np.int64)

@@ -390,7 +390,7 @@ def advance(
     Ad, Bw0, Bw1, Bd, X, F, Wc, Wpt, Minv_rows, Kz, Cz, Wfull, dvec,
     c_h, f11, f22, mu, psi, d0ref, rough, rough_dt,
     # outputs
-    out_f, out_wacc, out_abacc, out_arc, out_rail, out_delta,
+    out_f, out_wacc, out_abacc, out_wcacc, out_arc, out_rail, out_delta,
     energy,
 ):
     """Advance ``n_out`` output samples of ``sub`` steps each; returns the step count."""
@@ -550,6 +550,10 @@ def advance(
                 for l in range(nd):
                     mz += Minv_rows[c, l] * zdd[l]
                 out_abacc[k, o, c] = mz
+                mc = 0.0
+                for l in range(nd):
+                    mc += Minv_rows[3 + c, l] * zdd[l]
+                out_wcacc[k, o, c] = mc
             out_arc[k, o] = s_arc[k]
     energy[2] = work[8, 1] / max(work[8, 0], 1.0)  # mean Newton iterations per contact solve
     return step

@@ -135,12 +135,18 @@ def test_joints_break_the_ring_comb(default_model):
     assert np.max(np.abs(np.log(r1 / r2))) > 0.05
 
 
-def test_low_memory_mode_solver_gives_the_same_modes(default_model):
-    from solver_bridge.modes import craig_bampton_modes
+def test_low_memory_mode_solver_gives_the_same_modes():
+    from dataclasses import replace
 
-    l1, p1 = craig_bampton_modes(default_model, 1500.0)
-    l2, p2 = craig_bampton_modes(default_model, 1500.0, low_memory=True)
-    assert l1.size == l2.size
+    from solver_bridge.modes import craig_bampton_modes
+    from solver_bridge.track_model import assemble
+    from solver_bridge.track_parameters import TrackParameters
+
+    p = TrackParameters()
+    model = assemble(replace(p, mesh=replace(p.mesh, rail_elements_per_span=2, sleeper_elements=4)))
+    l1, p1 = craig_bampton_modes(model, 3000.0)
+    l2, p2 = craig_bampton_modes(model, 3000.0, low_memory=True)
+    assert l1.size == l2.size > 100
     assert np.allclose(np.sqrt(l2), np.sqrt(l1), rtol=1e-8)
-    M = default_model.mass()
+    M = model.mass()
     assert np.allclose(p2.T @ (M @ p2), np.eye(l2.size), atol=1e-9)
