@@ -35,3 +35,15 @@ def _session_cache(tmp_path_factory):
 @pytest.fixture(autouse=True)
 def _isolated_cache(_session_cache, monkeypatch):
     monkeypatch.setenv("VTRACK_CACHE", str(_session_cache))
+
+
+@pytest.fixture(scope="session")
+def nominal_signals(_session_cache):
+    """One second of the nominal rolling run (the solver's physical arrays), shared by
+    the instrument tests."""
+    from solver_bridge.rolling import simulate
+    from twin.config import load_config
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("VTRACK_CACHE", str(_session_cache))
+        return simulate(load_config(None).rolling_inputs(), 1.0).arrays

@@ -11,6 +11,7 @@ import argparse
 import json
 import sys
 import time
+import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -218,6 +219,67 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_instruments(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    import numpy as np
+
+    from sensors.sensor_set import SensorFileError, default_sensor_set, load_sensor_set
+    from solver_bridge.schema import ParameterError, validate
+
+    cfg = load_config(args.config)
+    try:
+        sset = (load_sensor_set(args.sensors, cfg.track.layout.n_sleepers) if args.sensors
+                else dataclasses.replace(default_sensor_set(), daq=cfg.daq))
+    except SensorFileError as exc:
+        raise BadInput(str(exc)) from None
+    sim = Path(args.sim)
+    try:
+        with np.load(sim) as z:
+            sig = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise BadInput(f"{sim}: cannot read simulation output ({exc})") from None
+    need = ["fs", "w1_contact_force", "w1_wheel_centre_accel", "w1_axlebox_accel"]
+    missing = [k for k in need if k not in sig]
+    if missing:
+        raise BadInput(f"{sim}: missing array {missing[0]!r} (not a `vtrack simulate` output)")
+    for k, v in sig.items():
+        if v.dtype.kind == "f" and not np.all(np.isfinite(v)):
+            raise BadInput(f"{sim}: array {k!r} holds NaN or infinite values")
+    if args.daq_rate is not None:
+        sset = dataclasses.replace(sset, daq=dataclasses.replace(sset.daq, sample_rate_hz=float(args.daq_rate)))
+    t0 = time.perf_counter()
+    try:
+        validate(sset.daq, "daq.")
+        cfg = dataclasses.replace(cfg, simulation=dataclasses.replace(cfg.simulation, output_rate_hz=float(sig["fs"])))
+        ins = cfg.instruments(sset, compensation=True if args.compensation else None)
+        blocks = ins.process(sig)
+    except ParameterError as exc:
+        raise BadInput(f"{args.sensors or 'sensors'}: {exc.field}: {exc.reason}") from None
+    wall = time.perf_counter() - t0
+    arrays: dict[str, Any] = {"fs_daq": np.array(ins.rate)}
+    summary: dict[str, Any] = {"daq_rate_hz": ins.rate, "wall_s": wall, "instruments": []}
+    for b in blocks:
+        key = b.instrument.replace("/", "_")
+        arrays[key] = b.values
+        arrays[key + "_clipped"] = b.clipped
+        arrays[key + "_channels"] = np.array(b.channels)
+        summary["instruments"].append({"instrument": b.instrument, "channels": list(b.channels), "units": list(b.units),
+                                       "samples": int(b.values.shape[0]), "clipped_samples": int(b.clipped.sum())})
+    out = Path(args.out)
+    tmp = out.with_name(out.name + ".part.npz")
+    np.savez(tmp, **arrays)
+    tmp.replace(out)
+    duration = len(sig["t"]) / float(sig["fs"]) if "t" in sig else 0.0
+    summary["real_time_factor"] = duration / wall if wall > 0 else None
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        for r in summary["instruments"]:
+            print(f"{r['instrument']:32s} {', '.join(r['channels'])}: {r['samples']} samples, {r['clipped_samples']} clipped")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="vtrack", description="Digital twin of the TU Delft V-Track test rig.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -258,6 +320,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, metavar="F.npz")
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_simulate)
+
+    i = sub.add_parser("instruments", help="the rig's instruments and DAQ applied to a simulation's physical signals")
+    i.add_argument("--sim", required=True, metavar="F.npz", help="output of `vtrack simulate`")
+    i.add_argument("--sensors", default=None, metavar="F.toml", help="sensor list (default: the rig's)")
+    i.add_argument("--config", default=None, help="rig TOML file")
+    i.add_argument("--daq-rate", type=float, default=None, help="DAQ sample rate, Hz (default from the sensor list)")
+    i.add_argument("--compensation", action="store_true", help="switch the dynamometers' inertia compensation on")
+    i.add_argument("--out", required=True, metavar="F.npz")
+    i.add_argument("--json", action="store_true")
+    i.set_defaults(func=cmd_instruments)
     return p
 
 

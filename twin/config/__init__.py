@@ -19,6 +19,7 @@ Example ``rig.toml``::
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -27,6 +28,10 @@ from pathlib import Path
 
 import tomli_w
 
+from sensors.daq import DAQSettings
+from sensors.dynamometer import DynamometerParameters
+from sensors.instruments import Instruments
+from sensors.sensor_set import SensorSet, default_sensor_set
 from solver_bridge.rolling import RollingInputs
 from solver_bridge.rolling_parameters import ContactParameters, OperatingCondition, Roughness, Simulation, WheelAssembly
 from solver_bridge.schema import ParameterError, from_mapping, to_mapping, validate
@@ -34,7 +39,7 @@ from solver_bridge.track_parameters import TrackParameters
 
 __all__ = [
     "ConfigError", "OperatingCondition", "WheelAssembly", "ContactParameters", "Roughness", "Simulation",
-    "RigConfig", "load_config", "dump_config", "PRESETS",
+    "DAQSettings", "DynamometerParameters", "RigConfig", "load_config", "dump_config", "PRESETS",
 ]
 
 
@@ -53,10 +58,20 @@ class RigConfig:
     contact: ContactParameters = field(default_factory=ContactParameters)
     roughness: Roughness = field(default_factory=Roughness)
     simulation: Simulation = field(default_factory=Simulation)
+    daq: DAQSettings = field(default_factory=DAQSettings)
+    dynamometer: DynamometerParameters = field(default_factory=DynamometerParameters)
 
     def rolling_inputs(self) -> RollingInputs:
         """What the rolling simulation needs from this configuration."""
         return RollingInputs(self.track, self.wheel, self.condition, self.contact, self.roughness, self.simulation)
+
+    def instruments(self, sensor_set: SensorSet | None = None, compensation: bool | None = None) -> Instruments:
+        """The rig's instruments for this configuration's simulation output: the given
+        sensor list (its own ``[daq]`` table wins) or the default one on ``[daq]``,
+        the rail sensor at ``track.layout.sensor_sleeper``."""
+        sset = sensor_set or dataclasses.replace(default_sensor_set(), daq=self.daq)
+        dyn = self.dynamometer if compensation is None else dataclasses.replace(self.dynamometer, compensation=compensation)
+        return Instruments(self.simulation.output_rate_hz, sset, dyn, self.track.layout.sensor_sleeper)
 
 
 # Configurations shipped with the package, usable as ``--config NAME``.

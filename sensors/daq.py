@@ -1,0 +1,231 @@
+"""The DAQ chain common to every channel: anti-alias filter, sampling, ADC, noise.
+
+Order of the chain, as in a rig DAQ: the sensor's output voltage (physical value times
+sensitivity plus offset) goes through the analogue anti-alias filter (an elliptic
+low-pass, modelled at the simulation rate), is sampled at the DAQ rate (an integer
+fraction of the simulation rate), picks up the channel's noise floor (white over the
+DAQ band, as noise floors are specified) and is converted by an ADC
+of ``bits`` over +-``range_v``: rounded to the nearest code and clipped at the end codes,
+with every clipped sample flagged (never wrapped). Readings are the codes scaled back to
+engineering units with the channel's calibration.
+
+Every stage is streaming: filter states, the decimation phase and the noise generator
+carry over between blocks, so a signal fed in one block or in many gives the same
+samples, bit for bit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from numba import njit
+from scipy import signal
+
+from sensors.noise import FN, KN, WN, channel_states, normal
+from solver_bridge.schema import ParameterError, param
+
+ANALYSIS_BAND_HZ = 10_000.0
+
+
+@dataclass(frozen=True)
+class DAQSettings:
+    """Sampling and anti-alias settings shared by all channels of a DAQ."""
+
+    sample_rate_hz: float = param(25600.0, unit="Hz", lo=0.0, lo_open=True, hi=1e6, doc="25.6 or 51.2 kHz on the rig")
+    adc_bits: int = param(24, lo=8, hi=32)
+    anti_alias_passband_hz: float = param(10000.0, unit="Hz", lo=0.0, lo_open=True, hi=1e6, doc="flat (0.05 dB) to here")
+    anti_alias_stopband_db: float = param(90.0, unit="dB", lo=20.0, hi=160.0)
+    noise_seed: int = 0
+
+    def _check(self, prefix: str) -> None:
+        nyq = 0.5 * self.sample_rate_hz
+        if self.anti_alias_passband_hz < ANALYSIS_BAND_HZ:
+            raise ParameterError(prefix + "anti_alias_passband_hz", f"must reach the 10 kHz analysis band, got {self.anti_alias_passband_hz:g} Hz")
+        if self.anti_alias_passband_hz >= 0.95 * nyq:
+            raise ParameterError(
+                prefix + "sample_rate_hz",
+                f"{self.sample_rate_hz:g} Hz cannot carry {self.anti_alias_passband_hz:g} Hz (needs a Nyquist frequency above "
+                f"{self.anti_alias_passband_hz / 0.95:.0f} Hz for the anti-alias transition)",
+            )
+
+
+@dataclass(frozen=True)
+class ChannelCalibration:
+    """One channel: sensitivity (V per engineering unit), offset (V), ADC input range
+    (+- V) and the sensor's noise floor (V rms over the DAQ band)."""
+
+    sensitivity_v_per_unit: float = param(1e-3, unit="V/unit", lo=0.0, lo_open=True, hi=1e3)
+    offset_v: float = param(0.0, unit="V", lo=-100.0, hi=100.0)
+    range_v: float = param(10.0, unit="V", lo=0.0, lo_open=True, hi=100.0)
+    noise_v_rms: float = param(0.0, unit="V", lo=0.0, hi=10.0)
+
+
+@dataclass
+class ChannelBlock:
+    """Output of one channel for one block: readings (engineering units), ADC codes and
+    the clipping flags, sample by sample."""
+
+    value: NDArray[np.float64]
+    code: NDArray[np.int64]
+    clipped: NDArray[np.bool_]
+
+
+def anti_alias_sos(input_rate_hz: float, daq: DAQSettings) -> NDArray[np.float64]:
+    """Elliptic low-pass: flat to the passband edge, ``anti_alias_stopband_db`` down at
+    the DAQ Nyquist frequency (so nothing folds into the band)."""
+    nyq_daq = 0.5 * daq.sample_rate_hz
+    wp = daq.anti_alias_passband_hz
+    ws = min(nyq_daq, 0.499 * input_rate_hz)
+    if ws <= wp * 1.01:
+        ws = wp * 1.01
+    order, wn = signal.ellipord(wp, ws, 0.05, daq.anti_alias_stopband_db, fs=input_rate_hz)
+    return signal.ellip(order, 0.05, daq.anti_alias_stopband_db, wn, btype="low", output="sos", fs=input_rate_hz)
+
+
+class DAQBank:
+    """Streaming channels sharing one DAQ clock and anti-alias design (see module
+    docstring); ``process`` takes (n, n_channels) physical values."""
+
+    def __init__(self, input_rate_hz: float, daq: DAQSettings, cals: list[ChannelCalibration], seed: int) -> None:
+        ratio = input_rate_hz / daq.sample_rate_hz
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ParameterError("daq.sample_rate_hz", f"must divide the simulation rate {input_rate_hz:g} Hz, got {daq.sample_rate_hz:g}")
+        self.decimation = int(round(ratio))
+        self.daq = daq
+        self.cals = list(cals)
+        nc = len(cals)
+        self.sens = np.array([c.sensitivity_v_per_unit for c in cals])
+        self.offset = np.array([c.offset_v for c in cals])
+        self.noise = np.array([c.noise_v_rms for c in cals])
+        self.lsb_v = 2.0 * np.array([c.range_v for c in cals]) / 2**daq.adc_bits
+        # at the simulation rate itself (no decimation) the analogue filter is taken as
+        # ideal over the simulated band: an empty cascade
+        self.sos = anti_alias_sos(input_rate_hz, daq) if self.decimation > 1 else np.zeros((0, 6))
+        self.zi = np.zeros((self.sos.shape[0], 2, nc))
+        self.phase = 0  # samples to skip before the next kept one
+        self.noise_state = channel_states(seed, nc)
+        self.code_max = 2 ** (daq.adc_bits - 1) - 1
+        self.code_min = -(2 ** (daq.adc_bits - 1))
+
+    def process(self, physical: NDArray[np.float64]) -> ChannelBlock:
+        """Physical values (n, n_channels) -> readings at the DAQ rate."""
+        x = np.ascontiguousarray(physical, dtype=np.float64)
+        if x.ndim == 1:
+            x = x[:, None]
+        if x.shape[1] != self.sens.size:
+            raise ValueError(f"expected {self.sens.size} channels, got {x.shape[1]}")
+        nc = x.shape[1]
+        return self.process_columns((x,), np.zeros(nc, np.int64), np.arange(nc, dtype=np.int64))
+
+    def process_columns(self, sources: tuple[NDArray[np.float64], ...], source_of: NDArray[np.int64],
+                        column_of: NDArray[np.int64]) -> ChannelBlock:
+        """Channel c reads column ``column_of[c]`` of ``sources[source_of[c]]`` (arrays
+        of one shape): the solver's (n, 3) arrays go in as they are."""
+        srcs = tuple(np.asarray(s, dtype=np.float64) for s in sources)
+        n = srcs[0].shape[0]
+        for s in srcs:
+            if s.ndim != 2 or s.shape != srcs[0].shape:
+                raise ValueError(f"source arrays must be 2-D of one length, got shapes {[a.shape for a in srcs]}")
+            if not np.isfinite(s).all():
+                raise ValueError("non-finite sample fed to a DAQ channel")
+        nc = self.sens.size
+        m = len(range(self.phase, n, self.decimation))
+        value = np.empty((m, nc))
+        code = np.empty((m, nc), np.int64)
+        clipped = np.empty((m, nc), np.bool_)
+        # one (n_sources, n, n_columns) array: each source stays a sequential stream
+        self.phase = _chain(np.stack(srcs), np.asarray(source_of, np.int64), np.asarray(column_of, np.int64), n, self.sos,
+                            self.zi, self.phase, self.decimation, self.sens, self.offset, self.noise,
+                            self.noise_state, self.lsb_v, self.code_min, self.code_max, value, code, clipped)
+        return ChannelBlock(value, code, clipped)
+
+
+_LANES = 16  # channels per pass: a compile-time width lets the section loop vectorise
+
+
+@njit(cache=True, fastmath=True)
+def _chain(srcs, source_of, column_of, n, sos, zi, phase, dec, sens, offset, noise_rms, noise_state, lsb, code_min, code_max, value, code, clipped):
+    """The chain for one block, channel groups of ``_LANES`` at a time.
+
+    Anti-alias cascade (transposed direct form II, run on the physical signal: the
+    filter is linear, so the sensitivity can follow it), decimation continuing
+    ``phase`` (samples to skip before the next kept one), then volts plus the noise
+    floor, and the ADC: nearest code, flagged and clipped at the end codes. ``zi``
+    (n_sections, 2, n_channels) and ``noise_state`` are updated in place; returns the
+    new phase."""
+    nc = sens.size
+    ns = sos.shape[0]
+    m = value.shape[0]
+    # the noise floor first, channel by channel (each channel its own stream)
+    noise = np.zeros((m, nc))
+    for k in range(nc):
+        if noise_rms[k] > 0.0:
+            for j in range(m):
+                noise[j, k] = noise_rms[k] * normal(noise_state, k, KN, WN, FN)
+    lo = float(code_min)
+    hi = float(code_max)
+    inv_lsb = 1.0 / lsb
+    gain = sens * inv_lsb  # codes per engineering unit
+    back = lsb / sens  # engineering units per code
+    zero = offset / sens  # the offset in engineering units
+    new_phase = phase
+    for c0 in range(0, nc, _LANES):
+        w = min(_LANES, nc - c0)
+        z = np.zeros((ns, 2, _LANES))
+        z[:, :, :w] = zi[:, :, c0 : c0 + w]
+        row = np.zeros(_LANES)
+        skip = phase
+        j = 0
+        for i in range(n):
+            for c in range(w):
+                row[c] = srcs[source_of[c0 + c], i, column_of[c0 + c]]
+            for s in range(ns):
+                b0 = sos[s, 0]
+                b1 = sos[s, 1]
+                b2 = sos[s, 2]
+                a1 = sos[s, 4]
+                a2 = sos[s, 5]
+                for c in range(_LANES):
+                    v = row[c]
+                    y = b0 * v + z[s, 0, c]
+                    z[s, 0, c] = b1 * v - a1 * y + z[s, 1, c]
+                    z[s, 1, c] = b2 * v - a2 * y
+                    row[c] = y
+            if skip > 0:
+                skip -= 1
+                continue
+            skip = dec - 1
+            for c in range(w):
+                value[j, c0 + c] = row[c]
+            j += 1
+        zi[:, :, c0 : c0 + w] = z[:, :, :w]
+        new_phase = skip
+    # volts, noise floor and the ADC, over the whole decimated block
+    for j in range(m):
+        for k in range(nc):
+            raw = np.floor(value[j, k] * gain[k] + (offset[k] + noise[j, k]) * inv_lsb[k] + 0.5)
+            q = min(max(raw, lo), hi)
+            clipped[j, k] = q != raw
+            code[j, k] = np.int64(q)
+            value[j, k] = q * back[k] - zero[k]
+    return new_phase
+
+class DAQChannel(DAQBank):
+    """A single channel (1-D in, 1-D out)."""
+
+    def __init__(self, input_rate_hz: float, daq: DAQSettings, cal: ChannelCalibration, seed: int) -> None:
+        super().__init__(input_rate_hz, daq, [cal], seed)
+
+    def process(self, physical: NDArray[np.float64]) -> ChannelBlock:
+        b = super().process(physical)
+        return ChannelBlock(b.value[:, 0], b.code[:, 0], b.clipped[:, 0])
+
+
+@dataclass
+class DAQ:
+    """Settings plus the per-channel calibrations, by channel name."""
+
+    settings: DAQSettings = field(default_factory=DAQSettings)
+    channels: dict[str, ChannelCalibration] = field(default_factory=dict)

@@ -1,0 +1,107 @@
+"""Streaming IIR cascades for multi-channel blocks, compiled.
+
+scipy's ``sosfilt`` pays a per-call cost that dominates for many short channels; the
+instruments run one cascade per channel per block, so the inner loop lives here.
+Sections are scipy's (b0, b1, b2, a0 = 1, a1, a2) rows, transposed direct form II as in
+``sosfilt``; the states carry over between blocks (same output for one block or many).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+IDENTITY_SECTION = np.array([1.0, 0.0, 0.0, 1.0, 0.0, 0.0])
+
+
+def stack_sections(per_channel: list[NDArray[np.float64]]) -> NDArray[np.float64]:
+    """(n_channels, n_sections, 6) from per-channel sos arrays of any lengths (padded
+    with pass-through sections)."""
+    ns = max(s.shape[0] for s in per_channel)
+    out = np.tile(IDENTITY_SECTION, (len(per_channel), ns, 1))
+    for c, s in enumerate(per_channel):
+        out[c, : s.shape[0]] = s
+    return out
+
+
+_LANES = 8  # channels per pass; a compile-time width lets the section loop vectorise
+
+
+@njit(cache=True, fastmath=True)
+def cascade(x: NDArray[np.float64], sos: NDArray[np.float64], zi: NDArray[np.float64], y: NDArray[np.float64]) -> None:
+    """y[:, c] = channel c's cascade sos[c] applied to x[:, c]; zi (n_channels,
+    n_sections, 2) is updated in place."""
+    n, nc = x.shape
+    ns = sos.shape[1]
+    for c0 in range(0, nc, _LANES):
+        w = min(_LANES, nc - c0)
+        coef = np.zeros((ns, 5, _LANES))
+        z = np.zeros((ns, 2, _LANES))
+        for c in range(w):
+            for s in range(ns):
+                coef[s, 0, c] = sos[c0 + c, s, 0]
+                coef[s, 1, c] = sos[c0 + c, s, 1]
+                coef[s, 2, c] = sos[c0 + c, s, 2]
+                coef[s, 3, c] = sos[c0 + c, s, 4]
+                coef[s, 4, c] = sos[c0 + c, s, 5]
+                z[s, 0, c] = zi[c0 + c, s, 0]
+                z[s, 1, c] = zi[c0 + c, s, 1]
+        row = np.zeros(_LANES)
+        for i in range(n):
+            for c in range(w):
+                row[c] = x[i, c0 + c]
+            for s in range(ns):
+                for c in range(_LANES):
+                    v = row[c]
+                    yy = coef[s, 0, c] * v + z[s, 0, c]
+                    z[s, 0, c] = coef[s, 1, c] * v - coef[s, 3, c] * yy + z[s, 1, c]
+                    z[s, 1, c] = coef[s, 2, c] * v - coef[s, 4, c] * yy
+                    row[c] = yy
+            for c in range(w):
+                y[i, c0 + c] = row[c]
+        for c in range(w):
+            for s in range(ns):
+                zi[c0 + c, s, 0] = z[s, 0, c]
+                zi[c0 + c, s, 1] = z[s, 1, c]
+
+
+@njit(cache=True, fastmath=True)
+def cascade_pairs(a: NDArray[np.float64], b: NDArray[np.float64], sos: NDArray[np.float64], zi: NDArray[np.float64],
+                  out: NDArray[np.float64]) -> None:
+    """out = a + H_a(a) + H_b(b) per column, for (n, k) blocks a and b with k <= 4:
+    channel c < k filters a[:, c], channel k + c filters b[:, c] (the inertia
+    compensation's shape: reading plus two filtered corrections)."""
+    n, k = a.shape
+    ns = sos.shape[1]
+    coef = np.zeros((ns, 5, _LANES))
+    z = np.zeros((ns, 2, _LANES))
+    for s in range(ns):
+        for c in range(_LANES):
+            coef[s, 0, c] = 1.0  # pass-through in unused lanes
+        for c in range(2 * k):
+            coef[s, 0, c] = sos[c, s, 0]
+            coef[s, 1, c] = sos[c, s, 1]
+            coef[s, 2, c] = sos[c, s, 2]
+            coef[s, 3, c] = sos[c, s, 4]
+            coef[s, 4, c] = sos[c, s, 5]
+            z[s, 0, c] = zi[c, s, 0]
+            z[s, 1, c] = zi[c, s, 1]
+    row = np.zeros(_LANES)
+    for i in range(n):
+        for c in range(k):
+            row[c] = a[i, c]
+            row[k + c] = b[i, c]
+        for s in range(ns):
+            for c in range(_LANES):
+                v = row[c]
+                yy = coef[s, 0, c] * v + z[s, 0, c]
+                z[s, 0, c] = coef[s, 1, c] * v - coef[s, 3, c] * yy + z[s, 1, c]
+                z[s, 1, c] = coef[s, 2, c] * v - coef[s, 4, c] * yy
+                row[c] = yy
+        for c in range(k):
+            out[i, c] = a[i, c] + row[c] + row[k + c]
+    for s in range(ns):
+        for c in range(2 * k):
+            zi[c, s, 0] = z[s, 0, c]
+            zi[c, s, 1] = z[s, 1, c]

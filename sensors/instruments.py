@@ -1,0 +1,150 @@
+"""The rig's instruments fed by the solver's physical signals, block by block.
+
+Per wheel: the dynamometer (three axes, :mod:`sensors.dynamometer`) and the three 1D
+axle-box accelerometers; on the track: the 3D rail accelerometer over a sleeper. Every
+channel then goes through the DAQ chain (:mod:`sensors.daq`). With the dynamometer's
+compensation switched on, each wheel also gives the compensated force, computed from
+the DAQ readings of its dynamometer and axle-box accelerometers (what a rig could do).
+
+The accelerometers see the body they are mounted on: the axle box's motion, not the
+wheel's (their own mounting resonance, some tens of kHz for a stud-mounted IEPE
+sensor, lies far above the band and is not modelled); the rail sensor sees the rail
+head over its sleeper.
+
+Processing is streaming: :meth:`Instruments.process` takes consecutive blocks of any
+length and returns the same samples as one call on the whole record.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sensors.daq import DAQBank
+from sensors.dynamometer import DynamometerParameters, InertiaCompensation, measured_force
+from sensors.sensor_set import Sensor, SensorSet, default_sensor_set
+from solver_bridge.schema import ParameterError
+
+
+@dataclass
+class InstrumentBlock:
+    """One block of one instrument (all its axes) at the DAQ rate."""
+
+    instrument: str  # e.g. "wheel1/dynamometer", "wheel1/axlebox", "track/s075/rail"
+    first_sample: int
+    rate_hz: float
+    channels: tuple[str, ...]
+    units: tuple[str, ...]
+    values: NDArray[np.float64]  # (n, n_channels), engineering units
+    codes: NDArray[np.int64]  # (n, n_channels); empty for derived (compensated) channels
+    clipped: NDArray[np.bool_]  # (n, n_channels)
+
+    @property
+    def t0_s(self) -> float:
+        return self.first_sample / self.rate_hz
+
+
+def instrument_of(s: Sensor) -> str:
+    if s.type == "dynamometer":
+        return f"wheel{s.wheel}/dynamometer"
+    if s.type == "accelerometer":
+        return f"wheel{s.wheel}/axlebox"
+    return f"track/s{s.sleeper:03d}/rail"
+
+
+@dataclass
+class _Group:
+    name: str
+    sensors: list[Sensor] = field(default_factory=list)
+
+
+class Instruments:
+    """All instruments of a sensor set, fed at the simulation rate ``input_rate_hz``."""
+
+    def __init__(self, input_rate_hz: float, sensor_set: SensorSet | None = None,
+                 dynamometer: DynamometerParameters | None = None, rail_sleeper: int = 75) -> None:
+        self.set = sensor_set or default_sensor_set()
+        self.dyn = dynamometer or DynamometerParameters()
+        self.rate = self.set.daq.sample_rate_hz
+        self.groups: dict[str, _Group] = {}
+        for s in self.set.sensors:
+            if s.type == "rail_accelerometer" and s.sleeper != rail_sleeper:
+                raise ParameterError(f"sensor {s.name!r}.location",
+                                     f"the simulation records the rail at sleeper {rail_sleeper}, not {s.sleeper}")
+            g = self.groups.setdefault(instrument_of(s), _Group(instrument_of(s)))
+            g.sensors.append(s)
+        # one DAQ (one clock, one anti-alias design) for every channel; each instrument
+        # owns a contiguous slice of its channels
+        self.order: list[Sensor] = []
+        self.slices: dict[str, slice] = {}
+        for g in self.groups.values():
+            g.sensors.sort(key=lambda s: s.axis)
+            self.slices[g.name] = slice(len(self.order), len(self.order) + len(g.sensors))
+            self.order.extend(g.sensors)
+        gi = {name: i for i, name in enumerate(self.groups)}
+        self.source_of = np.array([gi[instrument_of(s)] for s in self.order], np.int64)
+        self.column_of = np.array([s.axis_index for s in self.order], np.int64)
+        self.bank = DAQBank(input_rate_hz, self.set.daq, [s.calibration for s in self.order], self.set.daq.noise_seed)
+        self.comp: dict[int, InertiaCompensation] = {}
+        self.comp_names: dict[int, tuple[str, ...]] = {}
+        if self.dyn.compensation:
+            for k in (1, 2):
+                dyn = self.groups.get(f"wheel{k}/dynamometer")
+                box = self.groups.get(f"wheel{k}/axlebox")
+                if dyn is None or box is None:
+                    continue
+                if sorted(s.axis for s in dyn.sensors) != ["x", "y", "z"] or sorted(s.axis for s in box.sensors) != ["x", "y", "z"]:
+                    raise ParameterError("dynamometer.compensation", f"wheel {k} needs all three dynamometer and axle-box axes")
+                self.comp[k] = InertiaCompensation(self.rate, self.dyn)
+                self.comp_names[k] = tuple(s.name.replace("DYN", "DYNC", 1) if "DYN" in s.name else s.name + "_COMP"
+                                           for s in dyn.sensors)
+        self.n_out = 0
+
+    def _source(self, g: _Group, sig: dict[str, NDArray[np.float64]]) -> NDArray[np.float64]:
+        """The group's physical signal (n x 3, X Y Z) from the solver's arrays."""
+        first = g.sensors[0]
+        k = first.wheel
+        if first.type == "dynamometer":
+            src = measured_force(sig[f"w{k}_contact_force"], sig[f"w{k}_wheel_centre_accel"], self.dyn)
+        elif first.type == "accelerometer":
+            src = sig[f"w{k}_axlebox_accel"]
+        else:
+            src = sig[f"rail_accel_s{first.sleeper:03d}"]
+        return np.asarray(src, dtype=np.float64)
+
+    def process(self, sig: dict[str, NDArray[np.float64]]) -> list[InstrumentBlock]:
+        """One block of physical signals (the solver's arrays for consecutive samples)
+        -> one block per instrument at the DAQ rate."""
+        out: list[InstrumentBlock] = []
+        first = self.n_out
+        srcs = tuple(self._source(g, sig) for g in self.groups.values())
+        n_in = {s.shape[0] for s in srcs}
+        if len(n_in) != 1:
+            raise ValueError(f"physical signals of different lengths in one block: {sorted(n_in)}")
+        res = self.bank.process_columns(srcs, self.source_of, self.column_of)
+        n = res.value.shape[0]
+        for g in self.groups.values():
+            sl = self.slices[g.name]
+            out.append(InstrumentBlock(g.name, first, self.rate, tuple(s.name for s in g.sensors),
+                                       tuple(s.unit for s in g.sensors), res.value[:, sl], res.code[:, sl],
+                                       res.clipped[:, sl]))
+        by = {b.instrument: b for b in out}
+        for k, comp in self.comp.items():
+            d, b = by[f"wheel{k}/dynamometer"], by[f"wheel{k}/axlebox"]
+            f = comp.process(d.values, b.values)
+            out.append(InstrumentBlock(f"wheel{k}/dynamometer_compensated", first, self.rate, self.comp_names[k],
+                                       d.units, f, np.zeros((f.shape[0], 0), np.int64), d.clipped | b.clipped))
+        self.n_out += n
+        return out
+
+
+def passby_windows(position_m: NDArray[np.float64], sensor_arc_m: float, span_m: float,
+                   circumference_m: float) -> list[tuple[int, int]]:
+    """Index ranges [start, stop) where a wheel is within half a span of the sensor
+    sleeper: the rig's pass-by analysis window (one span centred on the sleeper)."""
+    d = (np.asarray(position_m) - sensor_arc_m + 0.5 * circumference_m) % circumference_m - 0.5 * circumference_m
+    inside = np.abs(d) <= 0.5 * span_m
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], inside.astype(np.int8), [0]])))
+    return [(int(a), int(b)) for a, b in zip(edges[0::2], edges[1::2])]

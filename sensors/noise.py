@@ -1,0 +1,106 @@
+"""Gaussian noise floors, one reproducible stream per channel, compiled.
+
+The DAQ adds a white noise floor to every kept sample of every channel; numpy's
+generator costs more than the whole anti-alias filter bank for that, so the noise is
+drawn here inside the compiled DAQ loop: Marsaglia and Tsang's ziggurat (128 layers,
+J. Stat. Softw. 5(8), 2000) on a splitmix64 stream per channel. One state per channel
+means the noise a channel gets does not depend on how the record is cut into blocks
+nor on the other channels.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+_M1 = 2147483648.0  # 2^31
+_R = 3.442619855899
+
+
+def _tables() -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    kn = np.zeros(128)
+    wn = np.zeros(128)
+    fn = np.zeros(128)
+    dn = _R
+    tn = dn
+    vn = 9.91256303526217e-3
+    q = vn / math.exp(-0.5 * dn * dn)
+    kn[0] = (dn / q) * _M1
+    kn[1] = 0.0
+    wn[0] = q / _M1
+    wn[127] = dn / _M1
+    fn[0] = 1.0
+    fn[127] = math.exp(-0.5 * dn * dn)
+    for i in range(126, 0, -1):
+        dn = math.sqrt(-2.0 * math.log(vn / dn + math.exp(-0.5 * dn * dn)))
+        kn[i + 1] = (dn / tn) * _M1
+        tn = dn
+        fn[i] = math.exp(-0.5 * dn * dn)
+        wn[i] = dn / _M1
+    return kn, wn, fn
+
+
+KN, WN, FN = _tables()
+
+
+@njit(cache=True, inline="always")
+def _next64(state, c):
+    s = state[c] + np.uint64(0x9E3779B97F4A7C15)
+    state[c] = s
+    z = s
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
+
+
+@njit(cache=True, inline="always")
+def _int32(state, c):
+    """A signed 32-bit draw (the ziggurat's hz)."""
+    return np.int64(_next64(state, c) >> np.uint64(32)) - 2147483648
+
+
+@njit(cache=True, inline="always")
+def _uniform(state, c):
+    """Uniform on (0, 1)."""
+    return (float(_next64(state, c) >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
+
+
+@njit(cache=True, inline="always")
+def normal(state: NDArray[np.uint64], c: int, kn: NDArray[np.float64], wn: NDArray[np.float64],
+           fn: NDArray[np.float64]) -> float:
+    """One standard normal draw from channel ``c``'s stream (state[c] advanced)."""
+    hz = _int32(state, c)
+    iz = hz & 127
+    while True:
+        if abs(hz) < kn[iz]:
+            return hz * wn[iz]
+        x = hz * wn[iz]
+        if iz == 0:  # the base strip's tail beyond r, by Marsaglia's exponential method
+            while True:
+                x = -math.log(_uniform(state, c)) / _R
+                y = -math.log(_uniform(state, c))
+                if y + y >= x * x:
+                    break
+            return _R + x if hz > 0 else -_R - x
+        if fn[iz] + _uniform(state, c) * (fn[iz - 1] - fn[iz]) < math.exp(-0.5 * x * x):
+            return x
+        hz = _int32(state, c)
+        iz = hz & 127
+
+
+def channel_states(seed: int, n_channels: int) -> NDArray[np.uint64]:
+    """Independent starting states per channel, from one seed."""
+    ss = np.random.SeedSequence(seed)
+    return ss.generate_state(n_channels, dtype=np.uint64)
+
+
+@njit(cache=True)
+def fill_normal(state: NDArray[np.uint64], out: NDArray[np.float64]) -> None:
+    """out[:, c] = channel c's next draws (for tests and callers outside the DAQ loop)."""
+    n, nc = out.shape
+    for c in range(nc):
+        for i in range(n):
+            out[i, c] = normal(state, c, KN, WN, FN)

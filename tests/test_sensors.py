@@ -1,0 +1,326 @@
+"""Virtual instruments and the DAQ chain: what the rig's sensors make of the physics.
+
+Band levels compare Welch spectra of an instrument's reading (at the DAQ rate) with
+the solver's true signal (at the simulation rate), band by band.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from sensors.daq import ChannelCalibration, DAQBank, DAQSettings, anti_alias_sos
+from sensors.dynamometer import DynamometerParameters, InertiaCompensation
+from sensors.iir import cascade, stack_sections
+from sensors.instruments import Instruments, passby_windows
+from sensors.noise import channel_states, fill_normal
+from sensors.sensor_set import default_sensor_set
+from twin.config import load_config
+
+FS = 51200.0
+BANDS = [(100, 300), (300, 600), (600, 1000), (1000, 1200), (1200, 1600), (1600, 2500), (2500, 4000),
+         (4000, 6300), (6300, 10000)]
+
+
+def _band_db(x, fs, lo, hi):
+    f, p = signal.welch(x - x.mean(), fs, nperseg=int(fs / 25))
+    s = (f >= lo) & (f < hi)
+    return 10 * np.log10(np.sum(p[s]) * (f[1] - f[0]))
+
+
+def _errors_db(reading, rate, truth):
+    return np.array([_band_db(reading, rate, lo, hi) - _band_db(truth, FS, lo, hi) for lo, hi in BANDS])
+
+
+def _readings(sig, compensation):
+    ins = load_config(None).instruments(compensation=compensation)
+    return ins, {b.instrument: b for b in ins.process(sig)}
+
+
+@pytest.fixture(scope="module")
+def readings(nominal_signals):
+    return {c: _readings(nominal_signals, c) for c in (False, True)}
+
+
+def test_uncompensated_dynamometer_reads_low_above_the_axle_resonance(nominal_signals, readings):
+    # F_dyn = F - m a_wheel: equal to the contact force well below the axle-bending
+    # mode (1235 Hz), a transmissibility peak at it, and falling as (f_axle / f)^2 above
+    ins, b = readings[False]
+    dyn = b["wheel1/dynamometer"].values
+    for ax in range(3):
+        e = _errors_db(dyn[:, ax], ins.rate, nominal_signals["w1_contact_force"][:, ax])
+        assert np.all(np.abs(e[1:3]) < 3.0), ("xyz"[ax], e)  # 300-1000 Hz: follows the force
+        f_axle = 1800.0 if ax == 1 else 1235.0  # lateral / bending (x, z) axle modes
+        above = [i for i, (lo, _) in enumerate(BANDS) if lo >= 2 * f_axle]
+        assert np.all(e[above] < -10.0), ("xyz"[ax], e)  # an octave above: far too low
+        assert np.all(np.diff(e[above]) < 0), ("xyz"[ax], e)  # and the more so, the higher
+
+
+def test_compensation_recovers_the_force_above_1_2_khz(nominal_signals, readings):
+    ins_off, off = readings[False]
+    ins_on, on = readings[True]
+    assert "wheel1/dynamometer_compensated" in on and "wheel1/dynamometer_compensated" not in off
+    for k in (1, 2):
+        f_true = nominal_signals[f"w{k}_contact_force"]
+        for ax in range(3):
+            e_off = _errors_db(off[f"wheel{k}/dynamometer"].values[:, ax], ins_off.rate, f_true[:, ax])
+            e_on = _errors_db(on[f"wheel{k}/dynamometer_compensated"].values[:, ax], ins_on.rate, f_true[:, ax])
+            hi = slice(4, None)  # the bands from 1.2 kHz up
+            assert np.mean(np.abs(e_on[hi])) < 0.35 * np.mean(np.abs(e_off[hi])), (k, "xyz"[ax], e_off, e_on)
+            assert np.all(np.abs(e_on[hi]) < 7.5), (k, "xyz"[ax], e_on)
+            assert np.all(np.abs(e_on[:4]) < 0.5), (k, "xyz"[ax], e_on)  # and leaves the band below alone
+
+
+def test_axle_box_accelerometers_see_the_box_not_the_wheel(nominal_signals, readings):
+    ins, b = readings[False]
+    aba = b["wheel1/axlebox"]
+    assert aba.channels == ("W1_ABA_X", "W1_ABA_Y", "W1_ABA_Z")
+    for ax in range(3):
+        box = _errors_db(aba.values[:, ax], ins.rate, nominal_signals["w1_axlebox_accel"][:, ax])
+        wheel = _errors_db(aba.values[:, ax], ins.rate, nominal_signals["w1_wheel_centre_accel"][:, ax])
+        assert np.all(np.abs(box[:7]) < 0.5), ("xyz"[ax], box)  # reads the axle box to 4 kHz
+        assert np.all(wheel[5:] < -10.0), ("xyz"[ax], wheel)  # far below the wheel above 1.6 kHz
+
+
+def test_rail_sensor_and_passby_windows(nominal_signals, readings):
+    ins, b = readings[False]
+    rail = b["track/s075/rail"]
+    assert rail.channels == ("S075_RAIL_X", "S075_RAIL_Y", "S075_RAIL_Z")
+    for ax in range(3):
+        e = _errors_db(rail.values[:, ax], ins.rate, nominal_signals["rail_accel_s075"][:, ax])
+        assert np.all(np.abs(e[:7]) < 0.5), e
+    cfg = load_config(None)
+    spans = np.asarray(cfg.track.layout.spans_m())
+    arc75 = float(np.sum(spans[:74]))
+    circ = float(np.sum(spans))
+    pos = nominal_signals["w1_position"]
+    wins = passby_windows(pos, arc75, float(spans[74]), circ)
+    # 1 s at 13 km/h covers 3.6 m of a ~12.6 m ring: the wheel passes sleeper 75 at most once
+    for a, z in wins:
+        d = (pos[a:z] - arc75 + 0.5 * circ) % circ - 0.5 * circ
+        assert np.all(np.abs(d) <= 0.5 * spans[74] + 1e-12)
+        assert z - a == pytest.approx(spans[74] / (13 / 3.6) * FS, rel=0.01) or a == 0 or z == len(pos)
+    synthetic = np.arange(0, 3 * circ, 1e-3)
+    w = passby_windows(synthetic, arc75, float(spans[74]), circ)
+    assert len(w) == 3
+    for a, z in w:
+        assert (z - a) * 1e-3 == pytest.approx(spans[74], abs=2e-3)
+        assert np.mean(synthetic[a:z]) % circ == pytest.approx(arc75, abs=2e-3)
+
+
+def _bank(fs_daq=25600.0, noise=0.0, sens=1e-3, rng=10.0, bits=24, offset=0.0, seed=3):
+    cal = ChannelCalibration(sens, offset, rng, noise)
+    return DAQBank(FS, DAQSettings(sample_rate_hz=fs_daq, adc_bits=bits), [cal, cal], seed)
+
+
+def test_clipping_is_flagged_not_wrapped():
+    t = np.arange(int(FS)) / FS
+    x = 15e3 * np.sin(2 * np.pi * 50 * t)  # 15 kN on a +-10 kN (1 mV/N, +-10 V) channel
+    b = _bank().process(np.column_stack([x, 0.1 * x]))
+    v = b.value[:, 0]
+    over = (b.code[:, 0] == 2**23 - 1) | (b.code[:, 0] == -(2**23))
+    assert b.clipped[:, 0].any() and not b.clipped[:, 1].any()
+    assert np.array_equal(b.clipped[:, 0], over)
+    assert b.clipped[:, 0].mean() == pytest.approx(1 - 2 * np.arcsin(10 / 15) / np.pi, abs=0.01)
+    assert v.max() == pytest.approx(10e3, rel=1e-6) and v.min() == pytest.approx(-10e3, rel=1e-6)
+    # a wrapped ADC would flip sign at the rails; a clipping one keeps the sign of the input
+    xs = signal.sosfilt(anti_alias_sos(FS, DAQSettings()), x)[::2]
+    assert np.all(np.sign(v[over]) == np.sign(xs[over]))
+    assert b.code[:, 0].max() == 2**23 - 1 and b.code[:, 0].min() == -(2**23)
+
+
+def test_quantisation_error_within_half_an_lsb():
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-9e3, 9e3, (20000, 2))
+    for bits in (12, 16, 24):
+        bank = _bank(fs_daq=FS, bits=bits)  # at the simulation rate: no anti-alias stage
+        b = bank.process(x)
+        lsb = 2 * 10.0 / 2**bits / 1e-3  # N per code
+        err = np.abs(b.value - x)
+        assert err.max() <= 0.5 * lsb * (1 + 1e-9)
+        assert err.max() > 0.4 * lsb  # and really quantised
+        assert np.allclose(b.value, b.code * lsb)
+    # with the anti-alias filter, against scipy's sosfilt of the same design
+    x = x / 3  # filtered white noise peaks well above its input level: keep it in range
+    bank = _bank(bits=16)
+    b = bank.process(x)
+    assert not b.clipped.any()
+    ref = signal.sosfilt(anti_alias_sos(FS, DAQSettings()), x, axis=0)[::2]
+    lsb = 2 * 10.0 / 2**16 / 1e-3
+    assert np.abs(b.value - ref).max() <= 0.5 * lsb * (1 + 1e-6)
+
+
+def test_anti_alias_rejects_content_above_nyquist():
+    t = np.arange(int(FS)) / FS
+    for f_in, expect_db in ((15000.0, None), (20000.0, None), (5000.0, 0.0), (9500.0, 0.0)):
+        x = 1000.0 * np.sin(2 * np.pi * f_in * t)
+        v = _bank().process(np.column_stack([x, x])).value[2000:, 0]
+        gain_db = 20 * np.log10(np.std(v) / np.std(x))
+        if expect_db is None:  # above the DAQ's 12.8 kHz Nyquist: would alias into the band
+            assert gain_db < -80.0, (f_in, gain_db)
+        else:
+            assert abs(gain_db) < 0.1, (f_in, gain_db)
+
+
+def test_noise_floor_level_whiteness_and_independence():
+    bank = _bank(noise=2e-5)
+    b = bank.process(np.zeros((4 * int(FS), 2)))
+    n = b.value  # N: 2e-5 V / 1 mV/N = 0.02 N rms
+    assert np.std(n, axis=0) == pytest.approx([0.02, 0.02], rel=0.03)
+    assert abs(np.corrcoef(n[:, 0], n[:, 1])[0, 1]) < 0.02
+    f, p = signal.welch(n[:, 0], 25600.0, nperseg=1024)
+    band = (f > 200) & (f < 12000)
+    assert np.std(10 * np.log10(p[band])) < 0.5  # white within half a dB
+    z = np.empty((400000, 1))
+    fill_normal(channel_states(11, 1), z)
+    from scipy import stats
+
+    assert stats.kstest(z[:, 0], "norm").pvalue > 0.01
+    assert abs(stats.kurtosis(z[:, 0])) < 0.03
+
+
+def test_cascade_matches_scipy():
+    rng = np.random.default_rng(1)
+    x = rng.standard_normal((5000, 3))
+    sos = [signal.butter(4, 0.2, output="sos"), signal.ellip(6, 0.1, 60, 0.3, output="sos"), signal.butter(1, 0.1, output="sos")]
+    y = np.empty_like(x)
+    st = stack_sections(sos)
+    zi = np.zeros((3, st.shape[1], 2))
+    cascade(x, st, zi, y)
+    for c in range(3):
+        assert np.allclose(y[:, c], signal.sosfilt(sos[c], x[:, c]), rtol=1e-10, atol=1e-12)
+
+
+def _split_run(sig, cuts, comp):
+    ins = load_config(None).instruments(compensation=comp)
+    outs = []
+    for a, z in zip(cuts[:-1], cuts[1:]):
+        outs.append(ins.process({k: v[a:z] for k, v in sig.items() if np.ndim(v) and len(v) == len(sig["t"])}))
+    return {b.instrument: np.concatenate([o[i].values for o in outs]) for i, b in enumerate(outs[0])}, \
+        {b.instrument: np.concatenate([o[i].clipped for o in outs]) for i, b in enumerate(outs[0])}
+
+
+def test_streaming_gives_the_same_samples_for_any_blocking(nominal_signals):
+    n = len(nominal_signals["t"])
+    sig = {k: v[: n // 2] for k, v in nominal_signals.items() if np.ndim(v) and len(v) == n}
+    sig["t"] = nominal_signals["t"][: n // 2]
+    m = len(sig["t"])
+    rng = np.random.default_rng(5)
+    cuts_many = np.unique(np.concatenate([[0, m], rng.integers(1, m, 37), [1, 2, 3]]))
+    for comp in (False, True):
+        one_v, one_c = _split_run(sig, [0, m], comp)
+        many_v, many_c = _split_run(sig, list(cuts_many), comp)
+        for name in one_v:
+            assert np.array_equal(one_v[name], many_v[name]), name
+            assert np.array_equal(one_c[name], many_c[name]), name
+
+
+def test_compensation_filter_design_is_documented_and_stable():
+    comp = InertiaCompensation(25600.0, DynamometerParameters(compensation=True))
+    for s in comp.sos:
+        assert np.all(np.abs(np.roots([1.0, *s[0, 4:]])) < 1.0) if s.ndim == 2 else True
+    gd = comp.group_delay_s(1000.0)
+    assert 10e-6 < gd < 60e-6
+    with pytest.raises(ValueError, match="comp_lowpass_hz"):
+        InertiaCompensation(12800.0, DynamometerParameters(compensation=True))
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "twin.cli", *args], capture_output=True, text=True, cwd=cwd)
+
+
+@pytest.fixture(scope="module")
+def sim_file(tmp_path_factory, nominal_signals):
+    p = tmp_path_factory.mktemp("sim") / "sim.npz"
+    np.savez(p, **{k: v[:12800] if np.ndim(v) else v for k, v in nominal_signals.items()})
+    return p
+
+
+def test_cli_instruments_writes_readings(sim_file, tmp_path):
+    out = tmp_path / "ins.npz"
+    r = _cli("instruments", "--sim", str(sim_file), "--compensation", "--out", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["daq_rate_hz"] == 25600.0
+    names = [i["instrument"] for i in s["instruments"]]
+    assert "wheel2/dynamometer_compensated" in names and "track/s075/rail" in names
+    with np.load(out) as z:
+        assert z["wheel1_dynamometer"].shape == (6400, 3)
+        assert list(z["wheel1_axlebox_channels"]) == ["W1_ABA_X", "W1_ABA_Y", "W1_ABA_Z"]
+
+
+SENSOR_OK = """
+[daq]
+sample_rate_hz = 51200.0
+
+[[sensor]]
+name = "DYN_Z"
+type = "dynamometer"
+location = "wheel1"
+axis = "z"
+unit = "N"
+sensitivity_v_per_unit = 1e-3
+range_v = 10.0
+"""
+
+
+@pytest.mark.parametrize("edit, field", [
+    (('type = "dynamometer"', 'type = "strain_gauge"'), "type"),
+    (("sample_rate_hz = 51200.0", "sample_rate_hz = 20000.0"), "daq.sample_rate_hz"),
+    (("sensitivity_v_per_unit = 1e-3", "sensitivity_v_per_unit = 0.0"), "sensitivity_v_per_unit"),
+    (('axis = "z"', 'axis = "w"'), "axis"),
+    (('location = "wheel1"', 'location = "sleeper75"'), "location"),
+])
+def test_bad_sensor_file_is_a_one_line_error(sim_file, tmp_path, edit, field):
+    bad = tmp_path / "sensors.toml"
+    bad.write_text(SENSOR_OK.replace(*edit))
+    out = tmp_path / "ins.npz"
+    r = _cli("instruments", "--sim", str(sim_file), "--sensors", str(bad), "--out", str(out))
+    assert r.returncode == 2, r.stderr
+    msg = r.stderr.strip()
+    assert "\n" not in msg and str(bad) in msg and field in msg, msg
+    assert not out.exists()
+    ok = tmp_path / "ok.toml"
+    ok.write_text(SENSOR_OK)
+    assert _cli("instruments", "--sim", str(sim_file), "--sensors", str(ok), "--out", str(out)).returncode == 0
+
+
+def test_bad_simulation_file_and_rig_daq_settings(sim_file, tmp_path):
+    z = dict(np.load(sim_file))
+    z["w1_contact_force"][100, 2] = np.nan
+    nan = tmp_path / "nan.npz"
+    np.savez(nan, **z)
+    r = _cli("instruments", "--sim", str(nan), "--out", str(tmp_path / "o.npz"))
+    assert r.returncode == 2 and "w1_contact_force" in r.stderr and "NaN" in r.stderr
+    del z["w1_axlebox_accel"]
+    miss = tmp_path / "miss.npz"
+    np.savez(miss, **z)
+    r = _cli("instruments", "--sim", str(miss), "--out", str(tmp_path / "o.npz"))
+    assert r.returncode == 2 and "w1_axlebox_accel" in r.stderr
+    trunc = tmp_path / "trunc.npz"
+    trunc.write_bytes(sim_file.read_bytes()[:5000])
+    r = _cli("instruments", "--sim", str(trunc), "--out", str(tmp_path / "o.npz"))
+    assert r.returncode == 2 and "trunc.npz" in r.stderr
+    rig = tmp_path / "rig.toml"
+    rig.write_text("[daq]\nsample_rate_hz = 16000.0\n")
+    r = _cli("instruments", "--sim", str(sim_file), "--config", str(rig), "--out", str(tmp_path / "o.npz"))
+    assert r.returncode == 2 and "daq.sample_rate_hz" in r.stderr and "\n" not in r.stderr.strip()
+    rig.write_text("[daq]\nsample_rate_hz = 51200.0\n[dynamometer]\ncompensation = true\n")
+    r = _cli("instruments", "--sim", str(sim_file), "--config", str(rig), "--out", str(tmp_path / "o.npz"), "--json")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["daq_rate_hz"] == 51200.0 and any(i["instrument"].endswith("compensated") for i in s["instruments"])
+
+
+def test_default_sensor_set_is_the_rigs():
+    s = default_sensor_set()
+    names = [x.name for x in s.sensors]
+    assert len(names) == 15 and len(set(names)) == 15
+    ins = Instruments(FS, s)
+    assert set(ins.groups) == {"wheel1/dynamometer", "wheel1/axlebox", "wheel2/dynamometer", "wheel2/axlebox",
+                               "track/s075/rail"}
