@@ -58,10 +58,15 @@ def measured_force(contact_force_n: NDArray[np.float64], wheel_centre_accel_m_s2
 
 
 class InertiaCompensation:
-    """Streaming compensation filter at sample rate ``fs_hz`` (three axes)."""
+    """Streaming compensation filter at sample rate ``fs_hz``: three axes per wheel,
+    ``n_wheels`` wheels side by side (columns x, y, z of wheel 1, then wheel 2, ...), so
+    both wheels share one pass of the compiled cascade."""
 
-    def __init__(self, fs_hz: float, p: DynamometerParameters) -> None:
+    def __init__(self, fs_hz: float, p: DynamometerParameters, n_wheels: int = 1) -> None:
+        if not 1 <= n_wheels <= 2:
+            raise ValueError(f"n_wheels must be 1 or 2, got {n_wheels}")
         self.fs = fs_hz
+        self.n_wheels = n_wheels
         self.p = p
         if p.comp_lowpass_hz >= 0.5 * fs_hz:
             raise ParameterError("dynamometer.comp_lowpass_hz",
@@ -85,16 +90,23 @@ class InertiaCompensation:
             self.sos_force.append(signal.tf2sos(bz, az))
             bz2, az2 = signal.bilinear(lp_num * m, lp_den, fs_hz)
             self.sos_box.append(signal.tf2sos(bz2, az2))
-        # one cascade per input channel: F_dyn x, y, z then a_box x, y, z
-        self.sos = stack_sections(self.sos_force + self.sos_box)
-        self.zi = np.zeros((6, self.sos.shape[1], 2))
+        # one cascade per input channel: F_dyn x, y, z (per wheel), then a_box x, y, z (per wheel)
+        self.sos = stack_sections(self.sos_force * n_wheels + self.sos_box * n_wheels)
+        self.zi = np.zeros((6 * n_wheels, self.sos.shape[1], 2))
 
     def process(self, f_dyn_n: NDArray[np.float64], a_box_m_s2: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Compensated force (n x 3) from the dynamometer reading and the ABA (n x 3)."""
-        f = np.ascontiguousarray(f_dyn_n, dtype=np.float64)
-        a = np.ascontiguousarray(a_box_m_s2, dtype=np.float64)
-        out = np.empty_like(f)
-        cascade_pairs(f, a, self.sos, self.zi, out)
+        """Compensated force (n x 3 n_wheels) from the dynamometer readings and the ABA
+        readings (both n x 3 n_wheels)."""
+        f = np.asarray(f_dyn_n, dtype=np.float64)
+        x = np.hstack([f, np.asarray(a_box_m_s2, dtype=np.float64)])
+        k = f.shape[1]
+        return self.process_columns(x, np.arange(k), np.arange(k, 2 * k))
+
+    def process_columns(self, x: NDArray[np.float64], cols_dyn: NDArray[np.int64],
+                        cols_box: NDArray[np.int64]) -> NDArray[np.float64]:
+        """The same, reading the dynamometer and ABA columns from one block of readings."""
+        out = np.empty((x.shape[0], len(cols_dyn)))
+        cascade_pairs(x, np.asarray(cols_dyn, np.int64), np.asarray(cols_box, np.int64), self.sos, self.zi, out)
         return out
 
     def group_delay_s(self, f_hz: float) -> float:

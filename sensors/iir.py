@@ -26,6 +26,7 @@ def stack_sections(per_channel: list[NDArray[np.float64]]) -> NDArray[np.float64
 
 
 _LANES = 8  # channels per pass; a compile-time width lets the section loop vectorise
+_PAIR_LANES = 16
 
 
 @njit(cache=True, fastmath=True)
@@ -67,17 +68,18 @@ def cascade(x: NDArray[np.float64], sos: NDArray[np.float64], zi: NDArray[np.flo
 
 
 @njit(cache=True, fastmath=True)
-def cascade_pairs(a: NDArray[np.float64], b: NDArray[np.float64], sos: NDArray[np.float64], zi: NDArray[np.float64],
-                  out: NDArray[np.float64]) -> None:
-    """out = a + H_a(a) + H_b(b) per column, for (n, k) blocks a and b with k <= 4:
-    channel c < k filters a[:, c], channel k + c filters b[:, c] (the inertia
-    compensation's shape: reading plus two filtered corrections)."""
-    n, k = a.shape
+def cascade_pairs(x: NDArray[np.float64], cols_a: NDArray[np.int64], cols_b: NDArray[np.int64],
+                  sos: NDArray[np.float64], zi: NDArray[np.float64], out: NDArray[np.float64]) -> None:
+    """out[:, c] = a_c + H_c(a_c) + H_{k+c}(b_c) with a_c = x[:, cols_a[c]] and b_c =
+    x[:, cols_b[c]], k = len(cols_a) <= 8 (the inertia compensation's shape: a reading
+    plus two filtered corrections). zi (2 k, n_sections, 2) is updated in place."""
+    n = x.shape[0]
+    k = cols_a.size
     ns = sos.shape[1]
-    coef = np.zeros((ns, 5, _LANES))
-    z = np.zeros((ns, 2, _LANES))
+    coef = np.zeros((ns, 5, _PAIR_LANES))
+    z = np.zeros((ns, 2, _PAIR_LANES))
     for s in range(ns):
-        for c in range(_LANES):
+        for c in range(_PAIR_LANES):
             coef[s, 0, c] = 1.0  # pass-through in unused lanes
         for c in range(2 * k):
             coef[s, 0, c] = sos[c, s, 0]
@@ -87,20 +89,20 @@ def cascade_pairs(a: NDArray[np.float64], b: NDArray[np.float64], sos: NDArray[n
             coef[s, 4, c] = sos[c, s, 5]
             z[s, 0, c] = zi[c, s, 0]
             z[s, 1, c] = zi[c, s, 1]
-    row = np.zeros(_LANES)
+    row = np.zeros(_PAIR_LANES)
     for i in range(n):
         for c in range(k):
-            row[c] = a[i, c]
-            row[k + c] = b[i, c]
+            row[c] = x[i, cols_a[c]]
+            row[k + c] = x[i, cols_b[c]]
         for s in range(ns):
-            for c in range(_LANES):
+            for c in range(_PAIR_LANES):
                 v = row[c]
                 yy = coef[s, 0, c] * v + z[s, 0, c]
                 z[s, 0, c] = coef[s, 1, c] * v - coef[s, 3, c] * yy + z[s, 1, c]
                 z[s, 1, c] = coef[s, 2, c] * v - coef[s, 4, c] * yy
                 row[c] = yy
         for c in range(k):
-            out[i, c] = a[i, c] + row[c] + row[k + c]
+            out[i, c] = x[i, cols_a[c]] + row[c] + row[k + c]
     for s in range(ns):
         for c in range(2 * k):
             zi[c, s, 0] = z[s, 0, c]

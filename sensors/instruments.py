@@ -87,7 +87,8 @@ class Instruments:
         self.source_of = np.array([gi[instrument_of(s)] for s in self.order], np.int64)
         self.column_of = np.array([s.axis_index for s in self.order], np.int64)
         self.bank = DAQBank(input_rate_hz, self.set.daq, [s.calibration for s in self.order], self.set.daq.noise_seed)
-        self.comp: dict[int, InertiaCompensation] = {}
+        # the compensation runs on both wheels' readings in one filter bank
+        self.comp_wheels: list[int] = []
         self.comp_names: dict[int, tuple[str, ...]] = {}
         if self.dyn.compensation:
             for k in (1, 2):
@@ -95,11 +96,15 @@ class Instruments:
                 box = self.groups.get(f"wheel{k}/axlebox")
                 if dyn is None or box is None:
                     continue
-                if sorted(s.axis for s in dyn.sensors) != ["x", "y", "z"] or sorted(s.axis for s in box.sensors) != ["x", "y", "z"]:
+                if [s.axis for s in dyn.sensors] != ["x", "y", "z"] or [s.axis for s in box.sensors] != ["x", "y", "z"]:
                     raise ParameterError("dynamometer.compensation", f"wheel {k} needs all three dynamometer and axle-box axes")
-                self.comp[k] = InertiaCompensation(self.rate, self.dyn)
+                self.comp_wheels.append(k)
                 self.comp_names[k] = tuple(s.name.replace("DYN", "DYNC", 1) if "DYN" in s.name else s.name + "_COMP"
                                            for s in dyn.sensors)
+        self.comp = InertiaCompensation(self.rate, self.dyn, len(self.comp_wheels)) if self.comp_wheels else None
+        cols = lambda name: list(range(self.slices[name].start, self.slices[name].stop))  # noqa: E731
+        self.comp_cols_dyn = np.array([c for k in self.comp_wheels for c in cols(f"wheel{k}/dynamometer")], np.int64)
+        self.comp_cols_box = np.array([c for k in self.comp_wheels for c in cols(f"wheel{k}/axlebox")], np.int64)
         self.n_out = 0
 
     def _source(self, g: _Group, sig: dict[str, NDArray[np.float64]]) -> NDArray[np.float64]:
@@ -130,12 +135,13 @@ class Instruments:
             out.append(InstrumentBlock(g.name, first, self.rate, tuple(s.name for s in g.sensors),
                                        tuple(s.unit for s in g.sensors), res.value[:, sl], res.code[:, sl],
                                        res.clipped[:, sl]))
-        by = {b.instrument: b for b in out}
-        for k, comp in self.comp.items():
-            d, b = by[f"wheel{k}/dynamometer"], by[f"wheel{k}/axlebox"]
-            f = comp.process(d.values, b.values)
-            out.append(InstrumentBlock(f"wheel{k}/dynamometer_compensated", first, self.rate, self.comp_names[k],
-                                       d.units, f, np.zeros((f.shape[0], 0), np.int64), d.clipped | b.clipped))
+        if self.comp is not None:
+            f = self.comp.process_columns(res.value, self.comp_cols_dyn, self.comp_cols_box)
+            clip = res.clipped[:, self.comp_cols_dyn] | res.clipped[:, self.comp_cols_box]
+            for i, k in enumerate(self.comp_wheels):
+                out.append(InstrumentBlock(f"wheel{k}/dynamometer_compensated", first, self.rate, self.comp_names[k],
+                                           ("N", "N", "N"), f[:, 3 * i:3 * i + 3], np.zeros((f.shape[0], 0), np.int64),
+                                           clip[:, 3 * i:3 * i + 3]))
         self.n_out += n
         return out
 
