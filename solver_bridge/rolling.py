@@ -109,6 +109,11 @@ class RollingRun:
         self.sub = sim.steps_per_sample
         self.dt = 1.0 / (self.fs * self.sub)
         self.v = cond.speed_m_per_s
+        if self.v * self.dt >= KNOT_M:
+            raise ParameterError(
+                "simulation.steps_per_sample",
+                f"a step of {self.dt * 1e6:.1f} us moves the wheel {self.v * self.dt * 1e3:.3f} mm, more than the "
+                f"{KNOT_M * 1e3:g} mm shape knots: raise output_rate_hz or steps_per_sample")
         nm = tr.n_modes
         w = tr.omega
         A = np.zeros((nm, 2, 2))
@@ -181,18 +186,19 @@ class RollingRun:
         # knots
         self.s_arc = self.s0.copy()
         self.knot_idx = np.floor(self.s0 / KNOT_M).astype(np.int64)
-        self.shape_a = np.zeros((N_WHEELS, 3, nm))
-        self.shape_b = np.zeros((N_WHEELS, 3, nm))
+        # each wheel's ring of three knot shapes (behind, ahead, and the one being left)
+        self.knots = np.zeros((N_WHEELS, 3, 3, nm))
+        self.slot = np.zeros(N_WHEELS, dtype=np.int64)
         self.gq_a = np.zeros((N_WHEELS, 3, 3))
         self.gq_b = np.zeros((N_WHEELS, 3, 3))
         self.gv_a = np.zeros((N_WHEELS, 3, 3))
         self.gv_b = np.zeros((N_WHEELS, 3, 3))
         args = (C, tr.elem_start_m, tr.elem_length_m, tr.elem_nodes, tr.rail_shapes, tr.head_height_m)
         for k in range(N_WHEELS):
-            knot_shape(self.knot_idx[k] * KNOT_M, *args, self.shape_a[k])
-            knot_shape((self.knot_idx[k] + 1) * KNOT_M, *args, self.shape_b[k])
-            knot_compliance(self.shape_a[k], self.b1q, self.b1v, self.gq_a[k], self.gv_a[k])
-            knot_compliance(self.shape_b[k], self.b1q, self.b1v, self.gq_b[k], self.gv_b[k])
+            knot_shape(self.knot_idx[k] * KNOT_M, *args, self.shape_a(k))
+            knot_shape((self.knot_idx[k] + 1) * KNOT_M, *args, self.shape_b(k))
+            knot_compliance(self.shape_a(k), self.b1q, self.b1v, self.gq_a[k], self.gv_a[k])
+            knot_compliance(self.shape_b(k), self.b1q, self.b1v, self.gq_b[k], self.gv_b[k])
         # the static start sits at knot-interpolated shapes; re-solve the track statics
         # with exactly the kernel's interpolation so the start is an equilibrium of it
         phis = [self._interp_shape(k) for k in range(N_WHEELS)]
@@ -247,7 +253,15 @@ class RollingRun:
 
     def _interp_shape(self, k: int) -> NDArray[np.float64]:
         al = (self.s_arc[k] - self.knot_idx[k] * KNOT_M) / KNOT_M
-        return self.shape_a[k] + al * (self.shape_b[k] - self.shape_a[k])
+        return self.shape_a(k) + al * (self.shape_b(k) - self.shape_a(k))
+
+    def shape_a(self, k: int) -> NDArray[np.float64]:
+        """Wheel k's knot shape behind it (3, n_modes), a view into the ring."""
+        return self.knots[k, self.slot[k]]
+
+    def shape_b(self, k: int) -> NDArray[np.float64]:
+        """Wheel k's knot shape ahead of it."""
+        return self.knots[k, (self.slot[k] + 1) % 3]
 
     def _static_wheel(self, wa: WheelAssemblyModel, z_contact: float) -> tuple[NDArray, NDArray]:
         """Static wheel state with the contact at height ``z_contact`` under F0, and the
@@ -315,7 +329,7 @@ class RollingRun:
                 self.p11, self.p12, self.p21, self.p22, self.b0q, self.b0v, self.b1q, self.b1v, self.omega2, self.two_zw,
                 self.q, self.qd, self.fm,
                 tr.elem_start_m, tr.elem_length_m, tr.elem_nodes, tr.rail_shapes, tr.head_height_m, self.sensor_shape,
-                self.s_arc, self.knot_idx, self.shape_a, self.shape_b, self.gq_a, self.gq_b, self.gv_a, self.gv_b,
+                self.s_arc, self.knot_idx, self.knots, self.slot, self.gq_a, self.gq_b, self.gv_a, self.gv_b,
                 self.Ad, self.Bw0, self.Bw1, self.Bd, self.X, self.F, self.Wc, self.Wpt, self.Minv,
                 self.wa.K, self.wa.C, self.wa.W, self.dvec,
                 self.patch.c_hertz, self.law.f11, self.law.f22, self.law.mu, self.psi, self.patch.delta_m,
@@ -390,6 +404,17 @@ class SimulationResult:
     summary: dict[str, object]
 
 
+def nearest_sleeper(arc_m: NDArray[np.float64], sleeper_arc_m: NDArray[np.float64], circumference_m: float) -> NDArray[np.int64]:
+    """1-based index of the sleeper nearest to each arc position (sleeper arcs sorted,
+    the first at 0; the ring wraps)."""
+    n = sleeper_arc_m.size
+    hi = np.searchsorted(sleeper_arc_m, arc_m, side="right") % n  # next sleeper, wrapping
+    lo = (hi - 1) % n
+    d_lo = (arc_m - sleeper_arc_m[lo]) % circumference_m
+    d_hi = (sleeper_arc_m[hi] - arc_m) % circumference_m
+    return (np.where(d_hi < d_lo, hi, lo) + 1).astype(np.int64)
+
+
 def simulate(inputs: RollingInputs, duration_s: float, progress=None, use_cache: bool = True) -> SimulationResult:
     """Run ``duration_s`` and collect the npz arrays of the CLI contract."""
     t_setup = time.perf_counter()
@@ -419,13 +444,12 @@ def simulate(inputs: RollingInputs, duration_s: float, progress=None, use_cache:
     wheels = []
     for k in range(N_WHEELS):
         arc = np.mod(pos[k], C)
-        d = np.abs(((arc[:, None] - sleeper_arc[None, :]) + 0.5 * C) % C - 0.5 * C)
         arrays[f"w{k + 1}_contact_force"] = f[k]
         arrays[f"w{k + 1}_wheel_accel"] = wacc[k]
         arrays[f"w{k + 1}_axlebox_accel"] = ab[k]
         arrays[f"w{k + 1}_wheel_centre_accel"] = wc[k]
         arrays[f"w{k + 1}_position"] = arc
-        arrays[f"w{k + 1}_sleeper"] = (np.argmin(d, axis=1) + 1).astype(np.int64)
+        arrays[f"w{k + 1}_sleeper"] = nearest_sleeper(arc, sleeper_arc, C)
         arrays[f"w{k + 1}_lap"] = np.floor(pos[k] / C).astype(np.int64)
         lost = delta[k] <= 0.0
         wheels.append({

@@ -378,6 +378,156 @@ def _update_sensor(ph, F, qp, vp, b1q, b1v, two_zw, omega2, sensor, fm, q, qd, o
     return d
 
 
+@njit(cache=True, fastmath=True)
+def _fused(qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, sensor,
+           a0, b0, al0, a1, b1, al1, c0, d0, be0, c1, d1, be1, F, res):
+    """One pass over the modes that ends step n and predicts step n + 1.
+
+    Ends step n: modal force from both contacts' forces ``F`` through the step's
+    interpolated shapes (wheel 0: a0 + al0 (b0 - a0), wheel 1 likewise), the state
+    (qp, vp) + B1 f, the rail sensor's acceleration, the track's damping power and the
+    contact-point velocities and slopes of the energy account. Predicts step n + 1:
+    (qp, vp) <- P (q, v) + B0 f in place, and the next contact points' displacements
+    and velocities through (c + be (d - c)). Reading the knot shapes once for both
+    halves (they are the same arrays unless a knot was passed) is what makes this
+    pass cheaper than separate update and predict passes.
+
+    res: [0:3] sensor acceleration, [3] damping power, [4:7] wheel 0 (vrx, vry, slope
+    numerator), [7:10] wheel 1, [10:15] wheel 0 next (ux, uy, uz, vx, vy), [15:20]
+    wheel 1 next."""
+    f00 = F[0, 0]
+    f01 = F[0, 1]
+    f02 = F[0, 2]
+    f10 = F[1, 0]
+    f11 = F[1, 1]
+    f12 = F[1, 2]
+    s0 = sensor[0]
+    s1 = sensor[1]
+    s2 = sensor[2]
+    A00 = a0[0]
+    A01 = a0[1]
+    A02 = a0[2]
+    B00 = b0[0]
+    B01 = b0[1]
+    B02 = b0[2]
+    A10 = a1[0]
+    A11 = a1[1]
+    A12 = a1[2]
+    B10 = b1[0]
+    B11 = b1[1]
+    B12 = b1[2]
+    C00 = c0[0]
+    C01 = c0[1]
+    C02 = c0[2]
+    D00 = d0[0]
+    D01 = d0[1]
+    D02 = d0[2]
+    C10 = c1[0]
+    C11 = c1[1]
+    C12 = c1[2]
+    D10 = d1[0]
+    D11 = d1[1]
+    D12 = d1[2]
+    ra0 = 0.0
+    ra1 = 0.0
+    ra2 = 0.0
+    dmp = 0.0
+    w0x = 0.0
+    w0y = 0.0
+    sl0 = 0.0
+    w1x = 0.0
+    w1y = 0.0
+    sl1 = 0.0
+    u00 = 0.0
+    u01 = 0.0
+    u02 = 0.0
+    v00 = 0.0
+    v01 = 0.0
+    u10 = 0.0
+    u11 = 0.0
+    u12 = 0.0
+    v10 = 0.0
+    v11 = 0.0
+    for m in range(qp.size):
+        h00 = A00[m] + al0 * (B00[m] - A00[m])
+        h01 = A01[m] + al0 * (B01[m] - A01[m])
+        h02 = A02[m] + al0 * (B02[m] - A02[m])
+        h10 = A10[m] + al1 * (B10[m] - A10[m])
+        h11 = A11[m] + al1 * (B11[m] - A11[m])
+        h12 = A12[m] + al1 * (B12[m] - A12[m])
+        f = -(h00 * f00 + h01 * f01 + h02 * f02 + h10 * f10 + h11 * f11 + h12 * f12)
+        q = qp[m] + b1q[m] * f
+        v = vp[m] + b1v[m] * f
+        dmp += two_zw[m] * v * v
+        acc = f - two_zw[m] * v - omega2[m] * q
+        ra0 += s0[m] * acc
+        ra1 += s1[m] * acc
+        ra2 += s2[m] * acc
+        w0x += h00 * v
+        w0y += h01 * v
+        sl0 += (B02[m] - A02[m]) * q
+        w1x += h10 * v
+        w1y += h11 * v
+        sl1 += (B12[m] - A12[m]) * q
+        qn = p11[m] * q + p12[m] * v + b0q[m] * f
+        vn = p21[m] * q + p22[m] * v + b0v[m] * f
+        qp[m] = qn
+        vp[m] = vn
+        e0 = C00[m] + be0 * (D00[m] - C00[m])
+        e1 = C01[m] + be0 * (D01[m] - C01[m])
+        e2 = C02[m] + be0 * (D02[m] - C02[m])
+        g0 = C10[m] + be1 * (D10[m] - C10[m])
+        g1 = C11[m] + be1 * (D11[m] - C11[m])
+        g2 = C12[m] + be1 * (D12[m] - C12[m])
+        u00 += e0 * qn
+        u01 += e1 * qn
+        u02 += e2 * qn
+        v00 += e0 * vn
+        v01 += e1 * vn
+        u10 += g0 * qn
+        u11 += g1 * qn
+        u12 += g2 * qn
+        v10 += g0 * vn
+        v11 += g1 * vn
+    res[0] = ra0
+    res[1] = ra1
+    res[2] = ra2
+    res[3] = dmp
+    res[4] = w0x
+    res[5] = w0y
+    res[6] = sl0
+    res[7] = w1x
+    res[8] = w1y
+    res[9] = sl1
+    res[10] = u00
+    res[11] = u01
+    res[12] = u02
+    res[13] = v00
+    res[14] = v01
+    res[15] = u10
+    res[16] = u11
+    res[17] = u12
+    res[18] = v10
+    res[19] = v11
+
+
+@njit(cache=True)
+def _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
+          elem_start, elem_len, elem_nodes, rail_shapes, head_h, b1q, b1v):
+    """Advance wheel k by one step; on passing a knot, rotate its ring of three knot
+    shapes (the slot left behind still holds the shape the step being finished uses)."""
+    s_arc[k] += v * dt
+    while s_arc[k] >= (knot_idx[k] + 1) * knot_m:
+        knot_idx[k] += 1
+        slot[k] = (slot[k] + 1) % 3
+        gq_a[k, :, :] = gq_b[k, :, :]
+        gv_a[k, :, :] = gv_b[k, :, :]
+        nb = knots[k, (slot[k] + 1) % 3]
+        knot_shape((knot_idx[k] + 1) * knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, nb)
+        knot_compliance(nb, b1q, b1v, gq_b[k], gv_b[k])
+    return (s_arc[k] - knot_idx[k] * knot_m) / knot_m
+
+
 @njit(cache=True)
 def advance(
     n_out, sub, dt, v, circ, knot_m,
@@ -386,14 +536,21 @@ def advance(
     q, qd, fm,
     elem_start, elem_len, elem_nodes, rail_shapes, head_h, sensor_shape,
     # wheels (stacked over k = 0, 1)
-    s_arc, knot_idx, shape_a, shape_b, gq_a, gq_b, gv_a, gv_b,
+    s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
     Ad, Bw0, Bw1, Bd, X, F, Wc, Wpt, Minv_rows, Kz, Cz, Wfull, dvec,
     c_h, f11, f22, mu, psi, d0ref, rough, rough_dt,
     # outputs
     out_f, out_wacc, out_abacc, out_wcacc, out_arc, out_rail, out_delta,
     energy,
 ):
-    """Advance ``n_out`` output samples of ``sub`` steps each; returns the step count."""
+    """Advance ``n_out`` output samples of ``sub`` steps each; returns the step count.
+
+    The track state enters and leaves as (q, qd, fm) at the end of a step. Inside, one
+    predict pass starts the first step, then every step is the contact solve followed
+    by one fused pass (:func:`_fused`) that ends it and predicts the next; the last step
+    ends with a separate update pass that writes (q, qd, fm) back. ``knots`` (wheel,
+    3 slots, 3, nm) is each wheel's ring of knot shapes, ``slot`` the slot of the knot
+    behind it."""
     nm = q.size
     nw = X.shape[0]
     nx = X.shape[1]
@@ -404,6 +561,7 @@ def advance(
     ur = np.zeros((nw, 3))
     vr = np.zeros((nw, 3))
     acc5 = np.empty(5)
+    res = np.zeros(20)
     work = np.zeros((9, 3))
     Xp = np.empty((nw, nx))
     dp = np.empty(3)
@@ -411,43 +569,36 @@ def advance(
     Hq = np.empty((3, 3))
     Hv = np.empty((3, 3))
     zdd = np.empty(nd)
+    al = np.empty(nw)
+    al_next = np.empty(nw)
+    slot_now = np.empty(nw, np.int64)
+    arc_now = np.empty(nw)
+    vrc = np.zeros((nw, 2))
+    slope = np.zeros(nw)
     step = 0
+    n_steps = n_out * sub
+    # the first step: move, then predict from (q, qd, fm)
+    for k in range(nw):
+        al[k] = _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
+                      elem_start, elem_len, elem_nodes, rail_shapes, head_h, b1q, b1v)
+    _pass1(q, qd, fm, p11, p12, p21, p22, b0q, b0v, qp, vp, knots[0, slot[0]], knots[0, (slot[0] + 1) % 3], al[0],
+           phi[0:3], acc5)
+    ur[0, 0] = acc5[0]
+    ur[0, 1] = acc5[1]
+    ur[0, 2] = acc5[2]
+    vr[0, 0] = acc5[3]
+    vr[0, 1] = acc5[4]
+    for k in range(1, nw):
+        _pass1b(qp, vp, knots[k, slot[k]], knots[k, (slot[k] + 1) % 3], al[k], phi[3 * k:3 * k + 3], acc5)
+        ur[k, 0] = acc5[0]
+        ur[k, 1] = acc5[1]
+        ur[k, 2] = acc5[2]
+        vr[k, 0] = acc5[3]
+        vr[k, 1] = acc5[4]
     for o in range(n_out):
         for ss in range(sub):
-            # positions at the end of the step and knot bookkeeping
+            # contacts at the end of this step
             for k in range(nw):
-                s_arc[k] += v * dt
-                while s_arc[k] >= (knot_idx[k] + 1) * knot_m:
-                    knot_idx[k] += 1
-                    shape_a[k, :, :] = shape_b[k, :, :]
-                    gq_a[k, :, :] = gq_b[k, :, :]
-                    gv_a[k, :, :] = gv_b[k, :, :]
-                    knot_shape((knot_idx[k] + 1) * knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes,
-                               head_h, shape_b[k])
-                    knot_compliance(shape_b[k], b1q, b1v, gq_b[k], gv_b[k])
-            # pass 1: predicted track state and contact-point rail motion
-            al0 = (s_arc[0] - knot_idx[0] * knot_m) / knot_m
-            _pass1(q, qd, fm, p11, p12, p21, p22, b0q, b0v, qp, vp, shape_a[0], shape_b[0], al0, phi[0:3], acc5)
-            ur[0, 0] = acc5[0]
-            ur[0, 1] = acc5[1]
-            ur[0, 2] = acc5[2]
-            vr[0, 0] = acc5[3]
-            vr[0, 1] = acc5[4]
-            vr[0, 2] = 0.0  # the vertical contact needs displacement only
-            for k in range(1, nw):
-                al = (s_arc[k] - knot_idx[k] * knot_m) / knot_m
-                _pass1b(qp, vp, shape_a[k], shape_b[k], al, phi[3 * k:3 * k + 3], acc5)
-                ur[k, 0] = acc5[0]
-                ur[k, 1] = acc5[1]
-                ur[k, 2] = acc5[2]
-                vr[k, 0] = acc5[3]
-                vr[k, 1] = acc5[4]
-                vr[k, 2] = 0.0
-            # contacts
-            p_in = 0.0
-            d_creep = 0.0
-            for k in range(nw):
-                al = (s_arc[k] - knot_idx[k] * knot_m) / knot_m
                 for i in range(nx):
                     acc = Bd[i]
                     for j in range(nx):
@@ -463,6 +614,7 @@ def advance(
                         vw += Wc[j, c] * Xp[k, nd + j]
                     dp[c] = uw - ur[k, c]
                     wp[c] = vw - vr[k, c]
+                a = al[k]
                 for i in range(3):
                     for j in range(3):
                         hq = 0.0
@@ -470,8 +622,8 @@ def advance(
                         for l in range(nd):
                             hq += Wc[l, i] * Bw1[l, j]
                             hv += Wc[l, i] * Bw1[nd + l, j]
-                        gqa = gq_a[k, i, j] + al * (gq_b[k, i, j] - gq_a[k, i, j])
-                        gva = gv_a[k, i, j] + al * (gv_b[k, i, j] - gv_a[k, i, j])
+                        gqa = gq_a[k, i, j] + a * (gq_b[k, i, j] - gq_a[k, i, j])
+                        gva = gv_a[k, i, j] + a * (gv_b[k, i, j] - gv_a[k, i, j])
                         Hq[i, j] = hq + gqa
                         Hv[i, j] = hv + gva
                 Fk = F[k]
@@ -482,7 +634,7 @@ def advance(
                     for j in range(3):
                         acc += Bw1[i, j] * Fk[j]
                     X[k, i] = acc
-                # slip (wheel material minus rail) for the creep dissipation
+                # wheel material velocity at the contact, for the creep dissipation
                 sx = 0.0
                 sy = 0.0
                 for j in range(nd):
@@ -490,23 +642,58 @@ def advance(
                     sy += Wc[j, 1] * X[k, nd + j]
                 energy[4 + k] = sx
                 energy[6 + k] = sy
-            # pass 2: modal forces at the end of the step, state update
-            dtrack = _update_sensor(phi, F, qp, vp, b1q, b1v, two_zw, omega2, sensor_shape, fm, q, qd, out_rail, o)
+            # end the step (and predict the next one)
+            for k in range(nw):
+                slot_now[k] = slot[k]
+                arc_now[k] = s_arc[k]
+            last = step == n_steps - 1
+            if not last:
+                for k in range(nw):
+                    al_next[k] = _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
+                                       elem_start, elem_len, elem_nodes, rail_shapes, head_h, b1q, b1v)
+                k1 = 1 if nw > 1 else 0
+                _fused(qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, sensor_shape,
+                       knots[0, slot_now[0]], knots[0, (slot_now[0] + 1) % 3], al[0],
+                       knots[k1, slot_now[k1]], knots[k1, (slot_now[k1] + 1) % 3], al[k1] if nw > 1 else 0.0,
+                       knots[0, slot[0]], knots[0, (slot[0] + 1) % 3], al_next[0],
+                       knots[k1, slot[k1]], knots[k1, (slot[k1] + 1) % 3], al_next[k1] if nw > 1 else 0.0,
+                       F, res)
+                out_rail[o, 0] = res[0]
+                out_rail[o, 1] = res[1]
+                out_rail[o, 2] = res[2]
+                dtrack = res[3]
+                for k in range(nw):
+                    vrc[k, 0] = res[4 + 3 * k]
+                    vrc[k, 1] = res[5 + 3 * k]
+                    slope[k] = res[6 + 3 * k]
+            else:
+                for k in range(nw):
+                    A = knots[k, slot_now[k]]
+                    B = knots[k, (slot_now[k] + 1) % 3]
+                    for c in range(3):
+                        for m in range(nm):
+                            phi[3 * k + c, m] = A[c, m] + al[k] * (B[c, m] - A[c, m])
+                dtrack = _update_sensor(phi, F, qp, vp, b1q, b1v, two_zw, omega2, sensor_shape, fm, q, qd, out_rail, o)
+                for k in range(nw):
+                    A = knots[k, slot_now[k]]
+                    B = knots[k, (slot_now[k] + 1) % 3]
+                    a0 = 0.0
+                    a1 = 0.0
+                    a2 = 0.0
+                    for m in range(nm):
+                        a0 += phi[3 * k, m] * qd[m]
+                        a1 += phi[3 * k + 1, m] * qd[m]
+                        a2 += (B[2, m] - A[2, m]) * q[m]
+                    vrc[k, 0] = a0
+                    vrc[k, 1] = a1
+                    slope[k] = a2
             # energy bookkeeping (rates at the end of the step, trapezoid in time)
             p_in = 0.0
             d_w = 0.0
+            d_creep = 0.0
             for k in range(nw if energy[11] > 0.0 else 0):
-                # rail contact velocity (material) and slope after the update
-                vrc0 = 0.0
-                vrc1 = 0.0
-                slope = 0.0
-                for m in range(nm):
-                    vrc0 += phi[3 * k, m] * qd[m]
-                    vrc1 += phi[3 * k + 1, m] * qd[m]
-                    slope += (shape_b[k, 2, m] - shape_a[k, 2, m]) * q[m]
-                slope /= knot_m
-                slipx = energy[4 + k] - vrc0
-                slipy = energy[6 + k] - vrc1 + v * psi
+                slipx = energy[4 + k] - vrc[k, 0]
+                slipy = energy[6 + k] - vrc[k, 1] + v * psi
                 d_creep -= F[k, 0] * slipx + F[k, 1] * slipy
                 pz = 0.0
                 for j in range(nd):
@@ -515,7 +702,7 @@ def advance(
                     for l in range(nd):
                         cz += Cz[j, l] * X[k, nd + l]
                     d_w += X[k, nd + j] * cz
-                p_in += pz + F[k, 2] * (v * slope + rough_dt[k, step]) - F[k, 1] * v * psi
+                p_in += pz + F[k, 2] * (v * slope[k] / knot_m + rough_dt[k, step]) - F[k, 1] * v * psi
             rate_in = p_in
             rate_out = dtrack + d_w + d_creep
             if energy[8] != 0.0 and energy[11] > 0.0:  # trapezoid from the previous step
@@ -524,8 +711,16 @@ def advance(
             energy[8] = 1.0
             energy[9] = rate_in
             energy[10] = rate_out
+            if not last:
+                for k in range(nw):
+                    al[k] = al_next[k]
+                    ur[k, 0] = res[10 + 5 * k]
+                    ur[k, 1] = res[11 + 5 * k]
+                    ur[k, 2] = res[12 + 5 * k]
+                    vr[k, 0] = res[13 + 5 * k]
+                    vr[k, 1] = res[14 + 5 * k]
             step += 1
-        # outputs at the end of the sample (the rail sensor was written by the update)
+        # outputs at the end of the sample (the rail sensor was written by the pass)
         for k in range(nw):
             for c in range(3):
                 out_f[k, o, c] = F[k, c]
@@ -554,6 +749,6 @@ def advance(
                 for l in range(nd):
                     mc += Minv_rows[3 + c, l] * zdd[l]
                 out_wcacc[k, o, c] = mc
-            out_arc[k, o] = s_arc[k]
+            out_arc[k, o] = arc_now[k]
     energy[2] = work[8, 1] / max(work[8, 0], 1.0)  # mean Newton iterations per contact solve
     return step
