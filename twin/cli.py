@@ -280,6 +280,67 @@ def cmd_instruments(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_solver(args: argparse.Namespace) -> int:
+    from solver_bridge.server import serve
+
+    if not args.listen and not args.connect:
+        args.connect = ["tcp/127.0.0.1:7447"]
+    return serve(args.rig, args.listen or [], args.connect or [])
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from twin.live import RunFailed, RunOptions, run_live
+
+    cfg = load_config(args.config)
+    if not 0 < args.duration <= 86400:
+        raise BadInput(f"--duration must be in (0, 86400] s, got {args.duration:g}")
+    record = None
+    if args.record:
+        record = Path(args.record)
+        if record.suffix != ".mcap":
+            raise BadInput(f"{record}: --record must end in .mcap")
+        if record.exists():
+            raise BadInput(f"{record}: exists (vtrack does not overwrite a recording)")
+        if not record.parent.is_dir():
+            raise BadInput(f"{record}: directory {record.parent} does not exist")
+    opt = RunOptions(duration_s=args.duration, realtime=args.realtime, record=record, rig=args.rig or cfg.rig_name,
+                     run=args.run, listen=args.listen or [], connect=args.connect or [],
+                     compensation=True if args.compensation else None, progress=not args.json)
+    try:
+        summary = run_live(cfg, opt)
+    except RunFailed as exc:
+        print(f"vtrack run: {exc}" + (f" (recording {record} holds everything up to there)" if record else ""),
+              file=sys.stderr)
+        return EXIT_FAIL
+    except ValueError as exc:
+        raise BadInput(str(exc)) from None
+    except KeyboardInterrupt:
+        print("vtrack run: interrupted" + (f"; {record} finished" if record else ""), file=sys.stderr)
+        return 130
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"run {summary['run']}: {summary['duration_s']:.2f} s simulated in {summary['wall_s']:.2f} s "
+              f"({summary['real_time_factor']:.2f}x real time), {len(summary['instruments'])} instruments on "
+              f"vtrack/{summary['rig']}/{summary['run']}/..." + (f", recorded to {record}" if record else ""))
+    return EXIT_OK
+
+
+def cmd_recover(args: argparse.Namespace) -> int:
+    from recordings.mcap_file import RecordingError, recover
+
+    src = Path(args.file)
+    out = Path(args.out) if args.out else src.with_name(src.stem + ".recovered.mcap")
+    if out.exists():
+        raise BadInput(f"{out}: exists (vtrack does not overwrite a recording)")
+    try:
+        n, needed = recover(src, out)
+    except RecordingError as exc:
+        raise BadInput(str(exc)) from None
+    print(f"{src}: {'recovered' if needed else 'intact;'} {n} messages written to {out}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="vtrack", description="Digital twin of the TU Delft V-Track test rig.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -330,6 +391,30 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--out", required=True, metavar="F.npz")
     i.add_argument("--json", action="store_true")
     i.set_defaults(func=cmd_instruments)
+
+    sv = sub.add_parser("solver", help="serve the FE solver backend on the zenoh bus")
+    sv.add_argument("--listen", action="append", metavar="ENDPOINT", help="listen here (the solver is then a router)")
+    sv.add_argument("--connect", action="append", metavar="ENDPOINT", help="connect to a router (default tcp/127.0.0.1:7447)")
+    sv.add_argument("--rig", default="vtrack1")
+    sv.set_defaults(func=cmd_solver)
+
+    r = sub.add_parser("run", help="the live twin: solver -> instruments -> zenoh (and MCAP)")
+    r.add_argument("--config", default=None, help="rig TOML file or preset")
+    r.add_argument("--duration", type=float, default=10.0, help="simulated seconds")
+    r.add_argument("--realtime", action="store_true", help="pace publication to the wall clock")
+    r.add_argument("--record", default=None, metavar="F.mcap")
+    r.add_argument("--rig", default=None, help="rig name in the keys (default: the config's rig_name)")
+    r.add_argument("--run", default=None, help="run id in the keys (default: r<date>-<time>)")
+    r.add_argument("--listen", action="append", metavar="ENDPOINT", help="hub endpoint (default tcp/127.0.0.1:7447)")
+    r.add_argument("--connect", action="append", metavar="ENDPOINT", help="join an existing router instead")
+    r.add_argument("--compensation", action="store_true", help="publish the inertia-compensated dynamometer force")
+    r.add_argument("--json", action="store_true")
+    r.set_defaults(func=cmd_run)
+
+    rc = sub.add_parser("recover", help="rewrite a recording cut off by a crash as a finished MCAP file")
+    rc.add_argument("file", metavar="F.mcap")
+    rc.add_argument("--out", default=None, metavar="G.mcap")
+    rc.set_defaults(func=cmd_recover)
     return p
 
 

@@ -39,7 +39,7 @@ from solver_bridge.track_parameters import TrackParameters
 
 __all__ = [
     "ConfigError", "OperatingCondition", "WheelAssembly", "ContactParameters", "Roughness", "Simulation",
-    "DAQSettings", "DynamometerParameters", "RigConfig", "load_config", "dump_config", "PRESETS",
+    "DAQSettings", "DynamometerParameters", "RigConfig", "load_config", "config_from_toml", "dump_config", "PRESETS",
 ]
 
 
@@ -99,18 +99,25 @@ def load_config(path: str | Path | None = None) -> RigConfig:
     if not p.exists() and (pre := _preset_path(str(path))) is not None:
         p = pre
     try:
-        data = tomllib.loads(p.read_text())
+        text = p.read_text()
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read config ({exc.strerror})") from None
     except UnicodeDecodeError:
         raise ConfigError(f"{p}: not a text (TOML) file") from None
+    return config_from_toml(text, str(p))
+
+
+def config_from_toml(text: str, source: str = "<config>") -> RigConfig:
+    """Parse and validate a configuration given as TOML text (errors name ``source``)."""
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: invalid TOML ({exc})") from None
+        raise ConfigError(f"{source}: invalid TOML ({exc})") from None
     try:
         cfg = from_mapping(RigConfig, data)
         validate(cfg)
     except ParameterError as exc:
-        raise ConfigError(f"{p}: {exc.field}: {exc.reason}") from None
+        raise ConfigError(f"{source}: {exc.field}: {exc.reason}") from None
     return cfg
 
 

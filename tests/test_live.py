@@ -1,0 +1,201 @@
+"""The live twin with real processes: solver backend, zenoh, subscribers, MCAP."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from recordings.mcap_file import Recording
+
+ROOT = Path(__file__).resolve().parents[1]
+VTRACK = [sys.executable, "-m", "twin.cli"]
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _probe(endpoint: str, rig: str, slow: float = 0.0) -> subprocess.Popen:
+    p = subprocess.Popen([sys.executable, str(ROOT / "tests" / "bus_probe.py"), endpoint, rig, str(slow)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert p.stdout.readline().strip() == "ready"
+    return p
+
+
+def _probe_result(p: subprocess.Popen) -> dict:
+    p.send_signal(signal.SIGTERM)
+    out, err = p.communicate(timeout=30)
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def test_run_publishes_every_sample_and_records_the_same_bytes(tmp_path):
+    ep = f"tcp/127.0.0.1:{_port()}"
+    probe = _probe(ep, "vtrack1")
+    rec = tmp_path / "r.mcap"
+    try:
+        r = subprocess.run([*VTRACK, "run", "--duration", "2", "--record", str(rec), "--connect", ep, "--run", "e2e",
+                            "--json"], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        summary = json.loads(r.stdout)
+        time.sleep(0.5)
+    finally:
+        stats = _probe_result(probe)
+    assert summary["solver"]["started_here"]
+    expected = {"wheel1/dynamometer", "wheel2/dynamometer", "wheel1/axlebox", "wheel2/axlebox", "track/s075/rail",
+                "wheel1/position", "wheel2/position"}
+    assert set(stats) == expected
+    for name, st in stats.items():
+        assert st["gaps"] == 0, name
+        assert st["samples"] == 2 * 25600, (name, st["samples"])  # duration x DAQ rate
+        assert st["key"] == f"vtrack/vtrack1/e2e/{name}"
+    with Recording(rec) as f:
+        assert not f.recovered
+        assert set(f.instruments) == expected
+        assert f.metadata["vtrack.run"]["source"] == "simulated"
+        assert "config_toml" in f.metadata["vtrack.rig"]
+        for name in expected:
+            shas = [hashlib.sha256(d).hexdigest() for _t, _lt, d in f.messages(name)]
+            assert shas == stats[name]["sha"], name  # bit-exact: what was published is what is recorded
+            t, v, _c = f.read(name, 0.5, 0.75)
+            assert t.size == 6400 and abs(t[0] - 0.5) < 1e-9
+    # the mcap library's own reader (what `mcap info` uses) sees channels and schemas
+    from mcap.reader import make_reader
+
+    with open(rec, "rb") as fh:
+        s = make_reader(fh).get_summary()
+    assert {c.topic for c in s.channels.values()} == expected
+    assert {sc.name for sc in s.schemas.values()} == {"vtrack.InstrumentBlock"}
+    assert {sc.encoding for sc in s.schemas.values()} == {"protobuf"}
+
+
+def _start_long_run(tmp_path: Path, ep: str, rec: Path) -> subprocess.Popen:
+    return subprocess.Popen([*VTRACK, "run", "--duration", "60", "--record", str(rec), "--connect", ep, "--run", "long"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+
+
+def _wait_for_data(rec: Path, timeout: float = 120.0) -> None:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if rec.exists() and rec.stat().st_size > 3_000_000:
+            return
+        time.sleep(0.2)
+    raise AssertionError("the run recorded nothing")
+
+
+def _solver_pid(ep: str) -> int:
+    from twin.bus import open_session
+
+    s = open_session("client", connect=[ep])
+    try:
+        for r in s.get("vtrack/vtrack1/solver/info", timeout=2.0):
+            return int(json.loads(r.ok.payload.to_bytes())["pid"])
+    finally:
+        s.close()
+    raise AssertionError("no solver answered")
+
+
+def test_killed_solver_is_reported_and_the_recording_survives(tmp_path):
+    ep = f"tcp/127.0.0.1:{_port()}"
+    probe = _probe(ep, "vtrack1")
+    rec = tmp_path / "k.mcap"
+    try:
+        run = _start_long_run(tmp_path, ep, rec)
+        _wait_for_data(rec)
+        os.kill(_solver_pid(ep), signal.SIGKILL)
+        out, err = run.communicate(timeout=60)
+    finally:
+        _probe_result(probe)
+    assert run.returncode == 1
+    lines = [ln for ln in err.strip().splitlines() if not ln.startswith("vtrack run long:")]
+    assert len(lines) == 1 and "solver process died mid-run" in lines[0], err
+    with Recording(rec) as f:
+        assert not f.recovered  # finished properly despite the solver's death
+        n = f.instruments["wheel1/dynamometer"].n_messages
+        assert n >= 5
+        t, v, _ = f.read("wheel1/dynamometer")
+        assert t.size == n * 2560 and abs(v[:, 2].mean() - 4500) < 100
+
+
+def test_sigint_finishes_the_file_and_sigkill_leaves_it_recoverable(tmp_path):
+    ep = f"tcp/127.0.0.1:{_port()}"
+    probe = _probe(ep, "vtrack1")
+    try:
+        a = tmp_path / "int.mcap"
+        run = _start_long_run(tmp_path, ep, a)
+        _wait_for_data(a)
+        run.send_signal(signal.SIGINT)
+        run.communicate(timeout=60)
+        assert run.returncode == 130
+        with Recording(a) as f:
+            assert not f.recovered and f.instruments["wheel1/dynamometer"].n_messages >= 5
+        b = tmp_path / "kill.mcap"
+        run = _start_long_run(tmp_path, ep, b)
+        _wait_for_data(b, timeout=60)
+        time.sleep(1.0)
+        run.kill()
+        run.communicate(timeout=30)
+        # the orphaned solver (its parent is gone) is told to exit
+        from twin.bus import open_session
+
+        s = open_session("client", connect=[ep])
+        list(s.get("vtrack/vtrack1/solver/exit", timeout=2.0))
+        s.close()
+    finally:
+        _probe_result(probe)
+    with Recording(b) as f:
+        assert f.recovered  # no summary: read by streaming
+        n_read = f.instruments["wheel1/dynamometer"].n_messages
+        assert n_read >= 5
+    out = tmp_path / "fixed.mcap"
+    r = subprocess.run([*VTRACK, "recover", str(b), "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    with Recording(out) as f:
+        assert not f.recovered and f.instruments["wheel1/dynamometer"].n_messages == n_read
+        assert "vtrack.run" in f.metadata
+
+
+def test_authentication_refuses_an_unauthenticated_client(tmp_path):
+    from twin.bus import open_session
+
+    creds = tmp_path / "users.txt"
+    creds.write_text("rig:s3cret\n")
+    ep = f"tcp/127.0.0.1:{_port()}"
+    router = open_session("router", listen=[ep], credentials_file=creds, user="rig", password="s3cret")
+    try:
+        q = router.declare_queryable("vtrack/vtrack1/solver/info", lambda q: q.reply(q.key_expr, b'{"pid": 1}'))
+        with pytest.raises(Exception):
+            open_session("client", connect=[ep])
+        with pytest.raises(Exception):
+            open_session("client", connect=[ep], user="rig", password="wrong")
+        good = open_session("client", connect=[ep], user="rig", password="s3cret")
+        replies = [r.ok.payload.to_bytes() for r in good.get("vtrack/vtrack1/solver/info", timeout=2.0) if r.ok]
+        assert replies == [b'{"pid": 1}']
+        good.close()
+        q.undeclare()
+    finally:
+        router.close()
+
+
+def test_run_bad_input(tmp_path):
+    rec = tmp_path / "exists.mcap"
+    rec.write_bytes(b"keep me")
+    r = subprocess.run([*VTRACK, "run", "--duration", "1", "--record", str(rec)], capture_output=True, text=True)
+    assert r.returncode == 2 and "exists" in r.stderr and rec.read_bytes() == b"keep me"
+    r = subprocess.run([*VTRACK, "run", "--duration", "-1"], capture_output=True, text=True)
+    assert r.returncode == 2 and "--duration" in r.stderr
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[condition]\nspeed_m_per_s = 20.0\n")
+    r = subprocess.run([*VTRACK, "run", "--config", str(bad), "--duration", "1"], capture_output=True, text=True)
+    assert r.returncode == 2 and "speed" in r.stderr and len(r.stderr.strip().splitlines()) == 1

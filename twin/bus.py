@@ -1,0 +1,72 @@
+"""The twin's zenoh bus: session settings for a lab network and the key layout.
+
+Defaults are for one machine: loopback endpoints only, multicast and gossip scouting
+off, so nothing is announced or reachable from the network. ``vtrack run`` is the hub
+(a zenoh *router*: peers do not relay for other peers), the solver and every
+subscriber are clients of it, or all point at one router given with ``--connect``.
+
+Keys (DESIGN section 4): ``vtrack/<rig>/<run>/<instrument>`` for the instrument
+streams, ``vtrack/<rig>/solver/{info,start,status,stop,exit}`` for control (query /
+reply) and ``vtrack/<rig>/solver/state/<run>`` for the solver's physical blocks.
+
+Congestion control per stream: the solver's state stream and the recorder are
+``BLOCK`` (nothing may be lost between solver and recorder; the recorder is in the
+``run`` process and keeps up); the instrument streams to live subscribers are
+``DROP`` at ``DATA`` priority, so a slow subscriber loses samples, not the twin's pace
+(viewers should subscribe with a ``RingChannel``, keeping only the newest).
+
+Network exposure with authentication (zenoh's own mechanisms): see ``secure_config``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+def config_dict(mode: str = "client", listen: Sequence[str] = (), connect: Sequence[str] = (),
+                user: str | None = None, password: str | None = None,
+                credentials_file: str | Path | None = None) -> dict[str, Any]:
+    """A zenoh configuration (JSON5 dict). ``credentials_file`` (lines ``user:password``)
+    makes this session require user/password authentication from whoever connects;
+    ``user``/``password`` are what this session presents."""
+    if mode not in ("peer", "client", "router"):
+        raise ValueError(f"zenoh mode must be peer, client or router, got {mode!r}")
+    conf: dict[str, Any] = {
+        "mode": mode,
+        "listen": {"endpoints": list(listen)},
+        "connect": {"endpoints": list(connect)},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+    }
+    usrpwd: dict[str, Any] = {}
+    if user is not None:
+        usrpwd["user"] = user
+        usrpwd["password"] = password or ""
+    if credentials_file is not None:
+        usrpwd["dictionary_file"] = str(credentials_file)
+    if usrpwd:
+        conf["transport"] = {"auth": {"usrpwd": usrpwd}}
+    return conf
+
+
+def open_session(mode: str = "client", listen: Sequence[str] = (), connect: Sequence[str] = (), **auth: Any):  # noqa: ANN201
+    """Open a zenoh session with :func:`config_dict` settings."""
+    import zenoh
+
+    return zenoh.open(zenoh.Config.from_json5(json.dumps(config_dict(mode, listen, connect, **auth))))
+
+
+def instrument_key(rig: str, run: str, instrument: str) -> str:
+    return f"vtrack/{rig}/{run}/{instrument}"
+
+
+def control_key(rig: str, what: str) -> str:
+    return f"vtrack/{rig}/solver/{what}"
+
+
+def state_key(rig: str, run: str) -> str:
+    return f"vtrack/{rig}/solver/state/{run}"
