@@ -5,7 +5,7 @@
 - ``info``: JSON {rig, pid, software, state (idle|running), run, progress_s}
 - ``start``: payload JSON {run, config_toml, duration_s, block_samples}; replies
   {ok, error?} at once (a bad configuration is refused here, with the field named)
-  and then streams the run's blocks on ``vtrack/<rig>/solver/state/<run>``
+  and then streams the run's blocks on ``vtrack_solver/<rig>/state/<run>``
   (see :mod:`solver_bridge.state_wire`), sequence-numbered, ending with an
   ``end`` (or ``error``) message
 - ``alive``: a liveliness token, present while the process lives;

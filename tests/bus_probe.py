@@ -1,5 +1,5 @@
-"""A subscriber process for the end-to-end tests: a zenoh router that counts what
-arrives per instrument. Prints "ready" when subscribed; on SIGTERM prints a JSON
+"""A subscriber process for the end-to-end tests and benches: counts what
+arrives per instrument (as a router at the endpoint, or as a client of it). Prints "ready" when subscribed; on SIGTERM prints a JSON
 summary (per instrument: messages, samples, sequence gaps, sha256 of each payload)."""
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from twin.bus import open_session
 def main() -> None:
     endpoint, rig = sys.argv[1], sys.argv[2]
     slow = float(sys.argv[3]) if len(sys.argv) > 3 else 0.0
+    mode = sys.argv[4] if len(sys.argv) > 4 else "router"  # router: listen at endpoint; client: connect to it
     lock = threading.Lock()
     stats: dict[str, dict] = {}
 
@@ -38,7 +39,19 @@ def main() -> None:
         if slow:
             threading.Event().wait(slow)
 
-    session = open_session("router", listen=[endpoint])
+    if mode == "router":
+        session = open_session("router", listen=[endpoint])
+    else:
+        import time
+
+        for _ in range(600):  # the hub may not be up yet: a client fails at once, so retry
+            try:
+                session = open_session("client", connect=[endpoint])
+                break
+            except Exception:  # noqa: BLE001
+                time.sleep(0.1)
+        else:
+            raise SystemExit(f"no router at {endpoint}")
     sub = session.declare_subscriber(f"vtrack/{rig}/**", on_sample)
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())

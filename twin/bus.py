@@ -7,7 +7,8 @@ subscriber are clients of it, or all point at one router given with ``--connect`
 
 Keys (DESIGN section 4): ``vtrack/<rig>/<run>/<instrument>`` for the instrument
 streams, ``vtrack/<rig>/solver/{info,start,status,stop,exit}`` for control (query /
-reply) and ``vtrack/<rig>/solver/state/<run>`` for the solver's physical blocks.
+reply) and ``vtrack_solver/<rig>/state/<run>`` for the solver's physical blocks (outside
+``vtrack/**`` on purpose: see :func:`state_key`).
 
 Congestion control per stream: the solver's state stream and the recorder are
 ``BLOCK`` (nothing may be lost between solver and recorder; the recorder is in the
@@ -48,8 +49,12 @@ def config_dict(mode: str = "client", listen: Sequence[str] = (), connect: Seque
         usrpwd["password"] = password or ""
     if credentials_file is not None:
         usrpwd["dictionary_file"] = str(credentials_file)
+    # a droppable (live-viewer) message waits at most 100 us for room (zenoh's default is
+    # 1 ms, and 50 ms for a fragmented one): a congested viewer must not set the twin's pace
+    conf["transport"] = {"link": {"tx": {"queue": {"congestion_control": {
+        "drop": {"wait_before_drop": 100, "max_wait_before_drop_fragments": 1000}}}}}}
     if usrpwd:
-        conf["transport"] = {"auth": {"usrpwd": usrpwd}}
+        conf["transport"]["auth"] = {"usrpwd": usrpwd}
     return conf
 
 
@@ -69,4 +74,6 @@ def control_key(rig: str, what: str) -> str:
 
 
 def state_key(rig: str, run: str) -> str:
-    return f"vtrack/{rig}/solver/state/{run}"
+    # outside vtrack/**: the state stream is lossless (BLOCK), so any slow receiver of it
+    # would set the solver's pace; a viewer subscribing to vtrack/<rig>/** must never get it
+    return f"vtrack_solver/{rig}/state/{run}"

@@ -150,6 +150,7 @@ def run_live(cfg: RigConfig, opt: RunOptions) -> dict[str, Any]:
         last_progress = wall0
         sim_s = 0.0
         first_out = 0
+        first_rx: float | None = None
         while True:
             try:
                 data = inbox.get(timeout=0.25)
@@ -166,6 +167,8 @@ def run_live(cfg: RigConfig, opt: RunOptions) -> dict[str, Any]:
                     last_rx = time.monotonic()
                 continue
             last_rx = time.monotonic()
+            if first_rx is None:
+                first_rx = last_rx
             header, arrays = unpack(data)
             if header["seq"] != expected:
                 raise RunFailed(f"solver stream gap: block {expected} expected, {header['seq']} received")
@@ -203,7 +206,14 @@ def run_live(cfg: RigConfig, opt: RunOptions) -> dict[str, Any]:
                 last_progress = time.monotonic()
                 print(f"vtrack run {run}: {sim_s:.1f} / {opt.duration_s:g} s", file=sys.stderr)
         wall = time.monotonic() - wall0
+        # streaming: from the first block to the end (the solver's set-up - model, modal
+        # basis, kernel - excluded), comparable with the bare solver's blocks loop
+        stream = time.monotonic() - (first_rx or wall0)
+        first_block_s = (first_rx or wall0) - wall0
         summary.update({"duration_s": sim_s, "wall_s": wall, "real_time_factor": sim_s / wall if wall > 0 else None,
+                        "setup_s": first_block_s,
+                        "streaming_real_time_factor": (sim_s - opt.block_samples / header.get("fs", 51200.0)) / stream
+                        if stream > 0 else None,
                         "daq_rate_hz": ins.rate, "blocks": expected - 1})
         summary["instruments"] = {k: {"samples": v, "messages": seqs[k]} for k, v in counts.items()}
         sub.undeclare()
