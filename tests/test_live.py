@@ -199,3 +199,51 @@ def test_run_bad_input(tmp_path):
     bad.write_text("[condition]\nspeed_m_per_s = 20.0\n")
     r = subprocess.run([*VTRACK, "run", "--config", str(bad), "--duration", "1"], capture_output=True, text=True)
     assert r.returncode == 2 and "speed" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_run_uses_a_solver_already_on_the_bus_and_paces_to_the_wall_clock(tmp_path):
+    ep = f"tcp/127.0.0.1:{_port()}"
+    solver = subprocess.Popen([*VTRACK, "solver", "--listen", ep], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                              text=True)
+    try:
+        t0 = time.monotonic()
+        while True:  # started by hand, as on another machine: wait until it answers
+            try:
+                if _solver_pid(ep) == solver.pid:
+                    break
+            except Exception:  # noqa: BLE001 (not listening yet)
+                pass
+            assert time.monotonic() - t0 < 60, "the solver never answered"
+            time.sleep(0.2)
+        r = subprocess.run([*VTRACK, "run", "--duration", "1.5", "--realtime", "--connect", ep, "--run", "rt", "--json"],
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        s = json.loads(r.stdout)
+        assert not s["solver"]["started_here"] and s["solver"]["pid"] == solver.pid
+        # paced: never ahead of the wall clock (the bare solver runs about 2x real time here)
+        assert 0.7 < s["streaming_real_time_factor"] <= 1.03, s
+        assert solver.poll() is None  # the run leaves a solver it did not start running
+    finally:
+        solver.terminate()
+        solver.wait(timeout=30)
+    assert solver.returncode == 0
+
+
+def test_monitor_logs_every_instrument_to_rerun(tmp_path):
+    ep = f"tcp/127.0.0.1:{_port()}"
+    run = subprocess.Popen([*VTRACK, "run", "--duration", "2", "--listen", ep, "--run", "mon"],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    rrd = tmp_path / "live.rrd"
+    try:
+        m = subprocess.run([*VTRACK, "monitor", "--connect", ep, "--rrd", str(rrd), "--idle-exit", "3", "--json"],
+                           capture_output=True, text=True, timeout=300)
+    finally:
+        run.wait(timeout=300)
+    assert m.returncode == 0, m.stderr
+    stats = json.loads(m.stdout)
+    assert set(stats["blocks"]) == {"wheel1/dynamometer", "wheel2/dynamometer", "wheel1/axlebox", "wheel2/axlebox",
+                                    "track/s075/rail", "wheel1/position", "wheel2/position"}
+    assert all(n >= 5 for n in stats["blocks"].values()) and not stats["gaps"]
+    assert stats["spectra"] >= 5
+    assert rrd.stat().st_size > 1_000_000
+    assert rrd.read_bytes()[:4] == b"RRF2"  # rerun's file magic

@@ -341,6 +341,29 @@ def cmd_recover(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_monitor(args: argparse.Namespace) -> int:
+    from twin.monitor import run_monitor
+
+    if args.rrd:
+        rrd = Path(args.rrd)
+        if rrd.suffix != ".rrd":
+            raise BadInput(f"{rrd}: --rrd must end in .rrd")
+        if not rrd.parent.is_dir():
+            raise BadInput(f"{rrd}: directory {rrd.parent} does not exist")
+    if not args.rrd and not args.spawn:
+        raise BadInput("give --rrd F.rrd (headless) or --spawn (open the rerun viewer)")
+    try:
+        stats = run_monitor(args.rig, args.connect or [], args.rrd, args.spawn, args.seconds, args.idle_exit)
+    except ConnectionError as exc:
+        raise BadInput(str(exc)) from None
+    if args.json:
+        print(json.dumps(stats.as_dict()))
+    else:
+        print(f"monitor: {sum(stats.blocks.values())} blocks from {len(stats.blocks)} instruments, "
+              f"{sum(stats.gaps.values())} gaps, {stats.spectra} spectra" + (f"; wrote {args.rrd}" if args.rrd else ""))
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="vtrack", description="Digital twin of the TU Delft V-Track test rig.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -410,6 +433,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--compensation", action="store_true", help="publish the inertia-compensated dynamometer force")
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=cmd_run)
+
+    mo = sub.add_parser("monitor", help="live subscriber: every instrument to rerun (viewer or .rrd file)")
+    mo.add_argument("--rig", default="vtrack1")
+    mo.add_argument("--connect", action="append", metavar="ENDPOINT", help="the hub (default tcp/127.0.0.1:7447)")
+    mo.add_argument("--rrd", default=None, metavar="F.rrd", help="write a rerun file (headless)")
+    mo.add_argument("--spawn", action="store_true", help="open the rerun viewer")
+    mo.add_argument("--seconds", type=float, default=None, help="stop after this many wall seconds")
+    mo.add_argument("--idle-exit", type=float, default=None, metavar="S", help="stop S seconds after the data stops")
+    mo.add_argument("--json", action="store_true")
+    mo.set_defaults(func=cmd_monitor)
 
     rc = sub.add_parser("recover", help="rewrite a recording cut off by a crash as a finished MCAP file")
     rc.add_argument("file", metavar="F.mcap")

@@ -151,6 +151,7 @@ def run_live(cfg: RigConfig, opt: RunOptions) -> dict[str, Any]:
         sim_s = 0.0
         first_out = 0
         first_rx: float | None = None
+        sim_first: float | None = None
         while True:
             try:
                 data = inbox.get(timeout=0.25)
@@ -199,7 +200,11 @@ def run_live(cfg: RigConfig, opt: RunOptions) -> dict[str, Any]:
             first_out += out[0].values.shape[0] if out else 0
             sim_s = (header["first_sample"] + header["n"]) / header["fs"]
             if opt.realtime:
-                ahead = sim_s - (time.monotonic() - wall0)
+                # rig time runs with the wall clock from the first block on (the solver's
+                # set-up before it is not rig time)
+                if sim_first is None:
+                    sim_first = sim_s
+                ahead = (sim_s - sim_first) - (time.monotonic() - (first_rx or wall0))
                 if ahead > 0:
                     time.sleep(ahead)
             if opt.progress and time.monotonic() - last_progress > 1.0:
