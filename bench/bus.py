@@ -173,6 +173,7 @@ def live(duration: float) -> dict:
         out, err = run.communicate(timeout=600)
         probe.terminate()
         stats = json.loads(probe.communicate(timeout=60)[0].strip().splitlines()[-1])
+        stats.pop("_order", None)
         s = json.loads(out)
         res[label] = {"streaming_rtf": s["streaming_real_time_factor"], "setup_s": s["setup_s"],
                       "maxrss_mb": int(err.strip().splitlines()[-1]) / 1024,

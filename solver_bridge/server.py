@@ -2,7 +2,8 @@
 
 ``vtrack solver`` runs :func:`serve`. Control keys (``vtrack/<rig>/solver/...``):
 
-- ``info``: JSON {rig, pid, software, state (idle|running), run, progress_s}
+- ``info``: JSON {rig, pid, software, state (idle|running), run, progress_s, model (the
+  last run's model: modes kept and below the cut-off, rates, ring)}
 - ``start``: payload JSON {run, config_toml, duration_s, block_samples}; replies
   {ok, error?} at once (a bad configuration is refused here, with the field named)
   and then streams the run's blocks on ``vtrack_solver/<rig>/state/<run>``
@@ -40,6 +41,7 @@ class SolverServer:
         self.state = "idle"
         self.run_id: str | None = None
         self.progress_s = 0.0
+        self.model: dict[str, Any] = {}  # of the last run: modes, rates, ring
         self.stop_flag = threading.Event()
         self.exit_flag = threading.Event()
         self._thread: threading.Thread | None = None
@@ -68,7 +70,7 @@ class SolverServer:
         except PackageNotFoundError:
             sw = "unknown"
         return {"rig": self.rig, "pid": os.getpid(), "software": f"vtrack {sw}", "state": self.state,
-                "run": self.run_id, "progress_s": self.progress_s}
+                "run": self.run_id, "progress_s": self.progress_s, "model": self.model}
 
     def _on_info(self, q: Any) -> None:
         self._reply(q, self.info())
@@ -121,6 +123,9 @@ class SolverServer:
         seq = 0
         try:
             rr = RollingRun(cfg.rolling_inputs(), duration_s=duration)
+            self.model = {"track_modes": rr.track.n_modes, "track_modes_below_fmax": rr.track.n_modes_total,
+                          "modal_fmax_hz": cfg.simulation.modal_fmax_hz, "output_rate_hz": rr.fs, "dt_s": rr.dt,
+                          "circumference_m": rr.track.circumference_m, "sleepers": cfg.track.layout.n_sleepers}
             first = 0
             for b in rr.blocks(duration, block):
                 n = b.t_s.size

@@ -9,6 +9,7 @@ import json
 import signal
 import sys
 import threading
+import time
 
 from recordings.block_schema import decode
 from twin.bus import open_session
@@ -20,6 +21,7 @@ def main() -> None:
     mode = sys.argv[4] if len(sys.argv) > 4 else "router"  # router: listen at endpoint; client: connect to it
     lock = threading.Lock()
     stats: dict[str, dict] = {}
+    order: list[list] = []  # [instrument, sha256, receive time (monotonic s)] in arrival order
 
     def on_sample(s) -> None:  # noqa: ANN001
         key = str(s.key_expr)
@@ -36,14 +38,13 @@ def main() -> None:
             st["messages"] += 1
             st["samples"] += b.values.shape[0]
             st["sha"].append(hashlib.sha256(data).hexdigest())
+            order.append([b.instrument, st["sha"][-1], time.monotonic()])
         if slow:
             threading.Event().wait(slow)
 
     if mode == "router":
         session = open_session("router", listen=[endpoint])
     else:
-        import time
-
         for _ in range(600):  # the hub may not be up yet: a client fails at once, so retry
             try:
                 session = open_session("client", connect=[endpoint])
@@ -59,6 +60,7 @@ def main() -> None:
     done.wait()
     sub.undeclare()
     with lock:
+        stats["_order"] = order
         print(json.dumps(stats), flush=True)
     session.close()
 

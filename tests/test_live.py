@@ -52,6 +52,7 @@ def test_run_publishes_every_sample_and_records_the_same_bytes(tmp_path):
         time.sleep(0.5)
     finally:
         stats = _probe_result(probe)
+    stats.pop("_order")
     assert summary["solver"]["started_here"]
     expected = {"wheel1/dynamometer", "wheel2/dynamometer", "wheel1/axlebox", "wheel2/axlebox", "track/s075/rail",
                 "wheel1/position", "wheel2/position"}
@@ -64,6 +65,8 @@ def test_run_publishes_every_sample_and_records_the_same_bytes(tmp_path):
         assert not f.recovered
         assert set(f.instruments) == expected
         assert f.metadata["vtrack.run"]["source"] == "simulated"
+        assert json.loads(f.metadata["vtrack.run"]["condition"])["preload_n"] == 4500.0
+        assert json.loads(f.metadata["vtrack.sensors"]["W1_DYN_Z"])["sensitivity_v_per_unit"] == 1e-3
         assert "config_toml" in f.metadata["vtrack.rig"]
         for name in expected:
             shas = [hashlib.sha256(d).hexdigest() for _t, _lt, d in f.messages(name)]
@@ -222,6 +225,12 @@ def test_run_uses_a_solver_already_on_the_bus_and_paces_to_the_wall_clock(tmp_pa
         assert not s["solver"]["started_here"] and s["solver"]["pid"] == solver.pid
         # paced: never ahead of the wall clock (the bare solver runs about 2x real time here)
         assert 0.7 < s["streaming_real_time_factor"] <= 1.03, s
+        from twin.bus import open_session
+
+        ses = open_session("client", connect=[ep])
+        info = [json.loads(x.ok.payload.to_bytes()) for x in ses.get("vtrack/vtrack1/solver/info", timeout=2.0)][0]
+        ses.close()
+        assert info["model"]["track_modes"] > 1000 and info["model"]["output_rate_hz"] == 51200.0
         assert solver.poll() is None  # the run leaves a solver it did not start running
     finally:
         solver.terminate()
@@ -247,3 +256,55 @@ def test_monitor_logs_every_instrument_to_rerun(tmp_path):
     assert stats["spectra"] >= 5
     assert rrd.stat().st_size > 1_000_000
     assert rrd.read_bytes()[:4] == b"RRF2"  # rerun's file magic
+
+
+@pytest.fixture(scope="module")
+def recorded_run(tmp_path_factory):
+    """A 2 s recording of the nominal run, shared by the replay tests."""
+    d = tmp_path_factory.mktemp("rec")
+    rec = d / "run.mcap"
+    ep = f"tcp/127.0.0.1:{_port()}"
+    r = subprocess.run([*VTRACK, "run", "--duration", "2", "--record", str(rec), "--listen", ep, "--run", "orig"],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    return rec
+
+
+def test_replay_sends_the_recorded_bytes_in_order_with_the_recorded_timing(recorded_run):
+    ep = f"tcp/127.0.0.1:{_port()}"
+    probe = _probe(ep, "vtrack1")
+    try:
+        r = subprocess.run([*VTRACK, "replay", str(recorded_run), "--connect", ep, "--json"], capture_output=True,
+                           text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        time.sleep(0.5)
+    finally:
+        stats = _probe_result(probe)
+    order = stats.pop("_order")
+    with Recording(recorded_run) as f:
+        recorded = [(t, hashlib.sha256(d).hexdigest(), lt) for t, lt, d in f.messages()]
+    assert [(o[0], o[1]) for o in order] == [(t, h) for t, h, _ in recorded]  # same messages, order, bytes
+    assert all(st["key"].startswith("vtrack/vtrack1/orig/") for st in stats.values())  # the live run's keys
+    import numpy as np
+
+    gaps_rx = np.diff([o[2] for o in order])
+    gaps_rec = np.diff([lt for _t, _h, lt in recorded]) / 1e9
+    err_ms = np.abs(gaps_rx - gaps_rec) * 1e3
+    assert np.percentile(err_ms, 99) < 1.0, (np.percentile(err_ms, [50, 99, 100]))
+
+
+def test_replay_speed_and_bad_input(recorded_run, tmp_path):
+    ep = f"tcp/127.0.0.1:{_port()}"
+    t = time.monotonic()
+    r = subprocess.run([*VTRACK, "replay", str(recorded_run), "--listen", ep, "--speed", "4", "--json"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["messages"] == 7 * 20 and abs(s["span_s"] - 1.9) < 1e-6
+    assert time.monotonic() - t > 1.9 / 4
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"this is not mcap")
+    r = subprocess.run([*VTRACK, "replay", str(bad)], capture_output=True, text=True)
+    assert r.returncode == 2 and "bad.mcap" in r.stderr
+    r = subprocess.run([*VTRACK, "replay", str(recorded_run), "--speed", "0"], capture_output=True, text=True)
+    assert r.returncode == 2 and "--speed" in r.stderr

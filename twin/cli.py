@@ -364,6 +364,23 @@ def cmd_monitor(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    from recordings.mcap_file import RecordingError
+    from twin.replay import replay
+
+    try:
+        summary = replay(Path(args.file), args.speed, args.loop, args.rig, args.run, args.listen, args.connect,
+                         progress=not args.json)
+    except (RecordingError, ValueError) as exc:
+        raise BadInput(str(exc)) from None
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"replayed {summary['messages']} messages ({summary['span_s']:.2f} s at x{summary['speed']:g}) on "
+              f"vtrack/{summary['rig']}/{summary['run']}/...")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="vtrack", description="Digital twin of the TU Delft V-Track test rig.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -443,6 +460,17 @@ def build_parser() -> argparse.ArgumentParser:
     mo.add_argument("--idle-exit", type=float, default=None, metavar="S", help="stop S seconds after the data stops")
     mo.add_argument("--json", action="store_true")
     mo.set_defaults(func=cmd_monitor)
+
+    rp = sub.add_parser("replay", help="publish a recording on the bus as it was recorded")
+    rp.add_argument("file", metavar="F.mcap")
+    rp.add_argument("--speed", type=float, default=1.0, help="time scale (2 = twice as fast)")
+    rp.add_argument("--loop", action="store_true", help="start over at the end, until Ctrl-C")
+    rp.add_argument("--rig", default=None, help="rig name in the keys (default: the recording's)")
+    rp.add_argument("--run", default=None, help="run id in the keys (default: the recording's)")
+    rp.add_argument("--listen", action="append", metavar="ENDPOINT", help="hub endpoint (default tcp/127.0.0.1:7447)")
+    rp.add_argument("--connect", action="append", metavar="ENDPOINT", help="join an existing router instead")
+    rp.add_argument("--json", action="store_true")
+    rp.set_defaults(func=cmd_replay)
 
     rc = sub.add_parser("recover", help="rewrite a recording cut off by a crash as a finished MCAP file")
     rc.add_argument("file", metavar="F.mcap")

@@ -1,0 +1,75 @@
+"""``vtrack replay``: publish a recording on the bus as it was recorded.
+
+Same keys (``vtrack/<rig>/<run>/<instrument>``) and the very bytes of the file, in the
+file's log-time order, each message at its recorded time offset divided by
+``speed``: a monitor or a DAQ test cannot tell a replay from a live run. Timing: the
+loop sleeps to 2 ms before a message's due time and spins the rest, so the
+inter-message gaps hold to well under a millisecond on an idle machine.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from recordings.mcap_file import Recording, RecordingError
+from twin.bus import DEFAULT_ENDPOINT, instrument_key, open_session
+
+
+def replay(path: Path, speed: float = 1.0, loop: bool = False, rig: str | None = None, run: str | None = None,
+           listen: list[str] | None = None, connect: list[str] | None = None, progress: bool = True) -> dict[str, Any]:
+    import zenoh
+
+    if not 0.01 <= speed <= 1000:
+        raise ValueError(f"--speed must be in [0.01, 1000], got {speed:g}")
+    rec = Recording(path)
+    meta = rec.metadata.get("vtrack.run", {})
+    rig = rig or meta.get("rig", "vtrack1")
+    run = run or meta.get("run", "replay")
+    msgs = list(rec.messages())
+    rec.close()
+    if not msgs:
+        raise RecordingError(f"{path}: no messages to replay")
+    session = open_session("client", connect=connect) if connect else open_session("router", listen=listen or [DEFAULT_ENDPOINT])
+    pubs: dict[str, Any] = {}
+    for topic, _lt, _d in msgs:
+        if topic not in pubs:
+            pubs[topic] = session.declare_publisher(instrument_key(rig, run, topic),
+                                                    congestion_control=zenoh.CongestionControl.DROP,
+                                                    priority=zenoh.Priority.DATA)
+    time.sleep(0.2)  # let subscribers' interest reach the new publishers
+    lt0 = msgs[0][1]
+    span_s = (msgs[-1][1] - lt0) / 1e9
+    late = []
+    n = 0
+    passes = 0
+    try:
+        while True:
+            wall0 = time.monotonic()
+            last_print = wall0
+            for topic, lt, data in msgs:
+                due = wall0 + (lt - lt0) / 1e9 / speed
+                now = time.monotonic()
+                if due - now > 0.002:
+                    time.sleep(due - now - 0.002)
+                while time.monotonic() < due:
+                    pass
+                pubs[topic].put(data)
+                late.append(time.monotonic() - due)
+                n += 1
+                if progress and time.monotonic() - last_print > 1.0:
+                    last_print = time.monotonic()
+                    print(f"vtrack replay: {(lt - lt0) / 1e9:.1f} / {span_s:.1f} s", file=sys.stderr)
+            passes += 1
+            if not loop:
+                break
+    except KeyboardInterrupt:
+        pass
+    finally:
+        session.close()
+    late_ms = sorted(x * 1e3 for x in late)
+    return {"file": str(path), "rig": rig, "run": run, "messages": n, "passes": passes, "span_s": span_s,
+            "speed": speed, "late_ms_median": late_ms[len(late_ms) // 2] if late_ms else None,
+            "late_ms_max": late_ms[-1] if late_ms else None}
