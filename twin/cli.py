@@ -370,7 +370,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
     try:
         summary = replay(Path(args.file), args.speed, args.loop, args.rig, args.run, args.listen, args.connect,
-                         progress=not args.json)
+                         progress=not args.json, lossless=args.lossless)
     except (RecordingError, ValueError) as exc:
         raise BadInput(str(exc)) from None
     if args.json:
@@ -378,6 +378,101 @@ def cmd_replay(args: argparse.Namespace) -> int:
     else:
         print(f"replayed {summary['messages']} messages ({summary['span_s']:.2f} s at x{summary['speed']:g}) on "
               f"vtrack/{summary['rig']}/{summary['run']}/...")
+    return EXIT_OK
+
+
+_READERS = {".csv": "csv", ".txt": "csv", ".tdms": "tdms", ".mf4": "mdf", ".mdf": "mdf"}
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from recordings.channel_map import MapError, load_map
+    from recordings.csv_format import read_csv
+    from recordings.mdf_format import read_mdf
+    from recordings.measured import ImportError_, write_recording
+    from recordings.tdms_format import read_tdms
+    from twin.config import OperatingCondition
+
+    src = Path(args.src)
+    out = Path(args.out)
+    if out.suffix != ".mcap":
+        raise BadInput(f"{out}: --out must end in .mcap")
+    if out.exists():
+        raise BadInput(f"{out}: exists (vtrack does not overwrite a recording)")
+    fmt = args.format or _READERS.get(src.suffix.lower())
+    if fmt is None:
+        raise BadInput(f"{src}: unknown export format {src.suffix!r} (give --format csv|tdms|mdf)")
+    if not src.exists():
+        raise BadInput(f"{src}: no such file")
+    known = {f.name for f in dataclasses.fields(OperatingCondition)}
+    cond = {}
+    for kv in args.condition or []:
+        k, _, v = kv.partition("=")
+        if k not in known:
+            raise BadInput(f"--condition {k}: unknown (known: {', '.join(sorted(known))})")
+        try:
+            cond[k] = float(v)
+        except ValueError:
+            raise BadInput(f"--condition {k}: not a number: {v!r}") from None
+    try:
+        cmap = load_map(args.map)
+        sig = {"csv": read_csv, "tdms": read_tdms, "mdf": read_mdf}[fmt](src, args.rate)
+        counts = write_recording(sig, cmap, out, str(src), rig=args.rig, run=args.run or src.stem, condition=cond)
+    except (ImportError_, MapError) as exc:
+        raise BadInput(str(exc)) from None
+    summary = {"source": str(src), "format": fmt, "out": str(out), "rate_hz": sig.rate_hz, "instruments": counts}
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"{src} -> {out}: " + ", ".join(f"{k} ({v} samples)" for k, v in counts.items()))
+    return EXIT_OK
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from recordings.csv_format import write_csv
+    from recordings.mcap_file import RecordingError
+    from recordings.mdf_format import write_mdf
+    from recordings.measured import signals_of_recording
+    from recordings.tdms_format import write_tdms
+
+    out = Path(args.out)
+    fmt = _READERS.get(out.suffix.lower())
+    if fmt is None:
+        raise BadInput(f"{out}: --out must end in .csv, .tdms or .mf4")
+    if out.exists():
+        raise BadInput(f"{out}: exists (vtrack does not overwrite an export)")
+    try:
+        sig = signals_of_recording(args.file)
+    except (RecordingError, ValueError) as exc:
+        raise BadInput(str(exc)) from None
+    {"csv": write_csv, "tdms": write_tdms, "mdf": write_mdf}[fmt](sig, out)
+    print(f"{args.file} -> {out}: {len(sig.channels)} channels, {sig.n} samples at {sig.rate_hz:g} Hz")
+    return EXIT_OK
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from recordings.compare import compare
+    from recordings.mcap_file import RecordingError
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise BadInput(f"{out}: exists and is not a directory")
+    try:
+        summary = compare(args.a, args.b, out, args.window)
+    except RecordingError as exc:
+        raise BadInput(str(exc)) from None
+    if not any("axes" in e for e in summary["instruments"].values()):
+        raise BadInput(f"{args.a}, {args.b}: no instrument in common to compare")
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        for inst, e in summary["instruments"].items():
+            for ch, ax in e.get("axes", {}).items():
+                big = ax["largest_band_diff"]
+                print(f"{inst:24s} {ch:12s} largest band difference {big['diff_db']:+.1f} dB at {big['f_centre_hz']:.0f} Hz "
+                      f"[{big['ci95_lo_db']:+.1f}, {big['ci95_hi_db']:+.1f}]")
+        print(f"report: {out / 'index.html'}")
     return EXIT_OK
 
 
@@ -469,8 +564,35 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--run", default=None, help="run id in the keys (default: the recording's)")
     rp.add_argument("--listen", action="append", metavar="ENDPOINT", help="hub endpoint (default tcp/127.0.0.1:7447)")
     rp.add_argument("--connect", action="append", metavar="ENDPOINT", help="join an existing router instead")
+    rp.add_argument("--lossless", action="store_true", help="never drop a block for a slow subscriber (DAQ tests)")
     rp.add_argument("--json", action="store_true")
     rp.set_defaults(func=cmd_replay)
+
+    im = sub.add_parser("import", help="a measured DAQ export (CSV, TDMS, MDF4) -> rig recording")
+    im.add_argument("src", metavar="SRC")
+    im.add_argument("--out", required=True, metavar="F.mcap")
+    im.add_argument("--map", default=None, metavar="MAP.toml", help="source channel -> rig channel, unit, scale")
+    im.add_argument("--format", choices=["csv", "tdms", "mdf"], default=None, help="default: from the extension")
+    im.add_argument("--rate", type=float, default=None, help="sample rate, Hz, when the file has no time base")
+    im.add_argument("--condition", action="append", metavar="KEY=VALUE", help="operating condition, e.g. preload_n=4500")
+    im.add_argument("--rig", default="vtrack1")
+    im.add_argument("--run", default=None, help="run id (default: the file's stem)")
+    im.add_argument("--json", action="store_true")
+    im.set_defaults(func=cmd_import)
+
+    ex = sub.add_parser("export", help="a rig recording -> CSV, TDMS or MDF4 (as a DAQ would export it)")
+    ex.add_argument("file", metavar="F.mcap")
+    ex.add_argument("--out", required=True, metavar="G.csv|G.tdms|G.mf4")
+    ex.set_defaults(func=cmd_export)
+
+    cp = sub.add_parser("compare", help="side-by-side spectra and band levels of two recordings (PNG, JSON, HTML)")
+    cp.add_argument("a", metavar="A.mcap")
+    cp.add_argument("b", metavar="B.mcap")
+    cp.add_argument("--out", required=True, metavar="DIR")
+    cp.add_argument("--window", choices=["full", "pass-by"], default="full",
+                    help="pass-by: the rail sensor's one-span window around its sleeper")
+    cp.add_argument("--json", action="store_true")
+    cp.set_defaults(func=cmd_compare)
 
     rc = sub.add_parser("recover", help="rewrite a recording cut off by a crash as a finished MCAP file")
     rc.add_argument("file", metavar="F.mcap")

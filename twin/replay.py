@@ -19,7 +19,10 @@ from twin.bus import DEFAULT_ENDPOINT, instrument_key, open_session
 
 
 def replay(path: Path, speed: float = 1.0, loop: bool = False, rig: str | None = None, run: str | None = None,
-           listen: list[str] | None = None, connect: list[str] | None = None, progress: bool = True) -> dict[str, Any]:
+           listen: list[str] | None = None, connect: list[str] | None = None, progress: bool = True,
+           lossless: bool = False) -> dict[str, Any]:
+    """Publish ``path``; ``lossless`` publishes with ``BLOCK`` (a slow subscriber then
+    slows the replay instead of losing blocks: for DAQ tests that must see every block)."""
     import zenoh
 
     if not 0.01 <= speed <= 1000:
@@ -37,7 +40,8 @@ def replay(path: Path, speed: float = 1.0, loop: bool = False, rig: str | None =
     for topic, _lt, _d in msgs:
         if topic not in pubs:
             pubs[topic] = session.declare_publisher(instrument_key(rig, run, topic),
-                                                    congestion_control=zenoh.CongestionControl.DROP,
+                                                    congestion_control=zenoh.CongestionControl.BLOCK if lossless
+                                                    else zenoh.CongestionControl.DROP,
                                                     priority=zenoh.Priority.DATA)
     time.sleep(0.2)  # let subscribers' interest reach the new publishers
     lt0 = msgs[0][1]
@@ -70,6 +74,6 @@ def replay(path: Path, speed: float = 1.0, loop: bool = False, rig: str | None =
     finally:
         session.close()
     late_ms = sorted(x * 1e3 for x in late)
-    return {"file": str(path), "rig": rig, "run": run, "messages": n, "passes": passes, "span_s": span_s,
+    return {"file": str(path), "lossless": lossless, "rig": rig, "run": run, "messages": n, "passes": passes, "span_s": span_s,
             "speed": speed, "late_ms_median": late_ms[len(late_ms) // 2] if late_ms else None,
             "late_ms_max": late_ms[-1] if late_ms else None}

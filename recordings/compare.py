@@ -1,0 +1,243 @@
+"""Side-by-side comparison of two rig recordings (simulation vs measurement, or two
+simulations): per instrument and axis the time signals, Welch PSDs, the pass-by
+spectrum at the rail sensor, and 1/3-octave band levels with their difference and a
+95 % confidence interval - the rig paper's style of comparison, to 10 kHz.
+
+Alignment: by the wheel's position on the ring when both recordings carry
+``wheel1/position`` (the rig's time origin is arbitrary, its position is not), else by
+time. Band levels: Welch PSD (Hann, 50 % overlap) summed over the band; the interval
+treats each band level as a chi-square estimate with 2 K N degrees of freedom (K
+segments, N bins in the band) and the two recordings as independent, so it is the
+F-distribution interval of their ratio.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import signal, stats
+
+from recordings.mcap_file import Recording
+
+F_LO, F_HI = 100.0, 10000.0
+
+
+def third_octave_bands(f_lo: float = F_LO, f_hi: float = F_HI) -> list[tuple[float, float, float]]:
+    """(lower, centre, upper) of the base-10 1/3-octave bands with centres in [f_lo, f_hi]."""
+    out = []
+    for n in range(-20, 60):
+        fc = 1000.0 * 10 ** (n / 10)
+        if f_lo <= fc * 1.0001 and fc <= f_hi * 1.0001:
+            out.append((fc / 10 ** 0.05, fc, fc * 10 ** 0.05))
+    return out
+
+
+@dataclass
+class Series:
+    t: NDArray[np.float64]
+    v: NDArray[np.float64]
+    rate: float
+    channels: tuple[str, ...]
+    units: tuple[str, ...]
+
+
+def _unwrapped_position(rec: Recording) -> tuple[NDArray, NDArray] | None:
+    if "wheel1/position" not in rec.instruments:
+        return None
+    t, v, _ = rec.read("wheel1/position")
+    info = rec.instruments["wheel1/position"]
+    circ = None
+    cfg = rec.metadata.get("vtrack.rig", {}).get("config_toml")
+    if cfg:
+        from twin.config import config_from_toml
+
+        circ = float(np.sum(config_from_toml(cfg).track.layout.spans_m()))
+    circ = circ or 4 * math.pi
+    i_arc = info.channels.index("arc") if "arc" in info.channels else 0
+    i_lap = info.channels.index("lap") if "lap" in info.channels else 2
+    return t, v[:, i_arc] + v[:, i_lap] * circ
+
+
+def alignment(a: Recording, b: Recording) -> tuple[float, str]:
+    """Time shift to add to B's times so that B lines up with A, and how it was found."""
+    pa, pb = _unwrapped_position(a), _unwrapped_position(b)
+    if pa is None or pb is None:
+        return 0.0, "time"
+    ta, sa = pa
+    tb, sb = pb
+    if np.any(np.diff(sb) <= 0) or not (sb[0] <= sa[0] <= sb[-1] or sa[0] <= sb[0] <= sa[-1]):
+        return 0.0, "time (positions do not overlap)"
+    if sb[0] <= sa[0]:
+        return float(ta[0] - np.interp(sa[0], sb, tb)), "wheel position"
+    return float(np.interp(sb[0], sa, ta) - tb[0]), "wheel position"
+
+
+def _welch(x: NDArray, fs: float) -> tuple[NDArray, NDArray, int]:
+    nper = int(min(len(x), max(256, 2 ** round(math.log2(fs / 12.5)))))
+    f, p = signal.welch(x - x.mean(), fs, nperseg=nper, noverlap=nper // 2, axis=0)
+    k = max(1, (len(x) - nper) // (nper // 2) + 1)
+    return f, p, k
+
+
+def band_table(fa: NDArray, pa: NDArray, ka: int, pb: NDArray, kb: int) -> list[dict[str, float]]:
+    df = fa[1] - fa[0]
+    rows = []
+    for lo, fc, hi in third_octave_bands():
+        s = (fa >= lo) & (fa < hi)
+        nb = int(s.sum())
+        if nb == 0:
+            continue
+        la = 10 * np.log10(np.sum(pa[s]) * df + 1e-300)
+        lb = 10 * np.log10(np.sum(pb[s]) * df + 1e-300)
+        nu_a, nu_b = 2 * ka * nb, 2 * kb * nb
+        # B/A ratio of two chi-square estimates: F(nu_b, nu_a)
+        lo_q, hi_q = stats.f.ppf([0.025, 0.975], nu_b, nu_a)
+        d = lb - la
+        rows.append({"f_centre_hz": fc, "level_a_db": la, "level_b_db": lb, "diff_db": d,
+                     "ci95_lo_db": d - 10 * np.log10(hi_q), "ci95_hi_db": d - 10 * np.log10(lo_q)})
+    return rows
+
+
+def compare(path_a: str | Path, path_b: str | Path, out_dir: str | Path, window: str = "full",
+            plots: bool = True) -> dict[str, Any]:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    a, b = Recording(path_a), Recording(path_b)
+    shift, how = alignment(a, b)
+    common = sorted(set(a.instruments) & set(b.instruments))
+    common = [c for c in common if not c.endswith("/position")]
+    summary: dict[str, Any] = {"a": str(path_a), "b": str(path_b), "alignment": how, "shift_b_s": shift,
+                               "window": window, "instruments": {}}
+    figs = []
+    for inst in common:
+        ta, va, _ = a.read(inst)
+        tb, vb, _ = b.read(inst)
+        tb = tb + shift
+        rate = a.instruments[inst].rate_hz
+        if b.instruments[inst].rate_hz != rate:
+            summary["instruments"][inst] = {"skipped": "different sample rates"}
+            continue
+        lo, hi = max(ta[0], tb[0]), min(ta[-1], tb[-1])
+        if hi - lo < 0.1:
+            summary["instruments"][inst] = {"skipped": "less than 0.1 s overlap"}
+            continue
+        ma = (ta >= lo - 1e-9) & (ta <= hi + 1e-9)
+        mb = (tb >= lo - 1e-9) & (tb <= hi + 1e-9)
+        n = min(ma.sum(), mb.sum())
+        xa, xb, tt = va[ma][:n], vb[mb][:n], ta[ma][:n]
+        pass_note = None
+        if window == "pass-by" and inst.startswith("track/"):
+            xa, xb, pass_note = _passby(a, inst, tt, xa, xb)
+        chans = a.instruments[inst].channels
+        units = a.instruments[inst].units
+        entry: dict[str, Any] = {"rate_hz": rate, "overlap_s": float(n / rate), "axes": {}}
+        if pass_note:
+            entry["pass_by"] = pass_note
+        spec = []
+        for j, ch in enumerate(chans):
+            fa, pa, ka = _welch(xa[:, j], rate)
+            _fb, pb, kb = _welch(xb[:, j], rate)
+            rows = band_table(fa, pa, ka, pb, kb)
+            big = max(rows, key=lambda r: abs(r["diff_db"])) if rows else None
+            entry["axes"][ch] = {
+                "unit": units[j] if j < len(units) else "",
+                "mean_a": float(xa[:, j].mean()), "mean_b": float(xb[:, j].mean()),
+                "rms_a": float(xa[:, j].std()), "rms_b": float(xb[:, j].std()),
+                "bands": rows, "largest_band_diff": big,
+            }
+            spec.append((fa, pa, pb))
+        summary["instruments"][inst] = entry
+        if plots:
+            figs.append(_plot(out, inst, chans, units, tt, xa, xb, spec, entry))
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    _index(out, summary, figs)
+    a.close()
+    b.close()
+    return summary
+
+
+def _passby(rec: Recording, inst: str, t: NDArray, xa: NDArray, xb: NDArray):  # noqa: ANN202
+    from sensors.instruments import passby_windows
+
+    cfg = rec.metadata.get("vtrack.rig", {}).get("config_toml")
+    if not cfg or "wheel1/position" not in rec.instruments:
+        return xa, xb, "no positions: full window used"
+    from twin.config import config_from_toml
+
+    c = config_from_toml(cfg)
+    spans = np.asarray(c.track.layout.spans_m())
+    sl = int(inst.split("/")[1][1:])
+    arc = float(np.sum(spans[: sl - 1]))
+    tp, vp, _ = rec.read("wheel1/position")
+    pos = np.interp(t, tp, vp[:, 0])
+    wins = passby_windows(pos, arc, float(spans[sl - 1]), float(spans.sum()))
+    if not wins:
+        return xa, xb, "the wheel does not pass the sensor: full window used"
+    idx = np.concatenate([np.arange(s, e) for s, e in wins])
+    return xa[idx], xb[idx], f"{len(wins)} pass-by window(s), one span centred on sleeper {sl}"
+
+
+def _plot(out: Path, inst: str, chans, units, t, xa, xb, spec, entry) -> str:  # noqa: ANN001
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    nc = len(chans)
+    fig, axs = plt.subplots(nc, 3, figsize=(15, 3.2 * nc), squeeze=False)
+    for j, ch in enumerate(chans):
+        k = slice(0, min(len(t), int(0.05 * len(t)) + 512))
+        axs[j, 0].plot(t[k], xa[k, j], lw=0.7, label="A")
+        axs[j, 0].plot(t[k], xb[k, j], lw=0.7, label="B", alpha=0.8)
+        axs[j, 0].set_title(f"{ch} [{units[j] if j < len(units) else ''}]")
+        axs[j, 0].set_xlabel("time [s]")
+        f, pa, pb = spec[j]
+        axs[j, 1].semilogy(f, pa, lw=0.7, label="A")
+        axs[j, 1].semilogy(f, pb, lw=0.7, label="B", alpha=0.8)
+        axs[j, 1].set_xlim(0, 10000)
+        axs[j, 1].set_xlabel("frequency [Hz]")
+        axs[j, 1].set_title("PSD (Welch)")
+        rows = entry["axes"][ch]["bands"]
+        fc = [r["f_centre_hz"] for r in rows]
+        d = np.array([r["diff_db"] for r in rows])
+        lo = d - np.array([r["ci95_lo_db"] for r in rows])
+        hi = np.array([r["ci95_hi_db"] for r in rows]) - d
+        axs[j, 2].errorbar(fc, d, yerr=[lo, hi], fmt="o", ms=3)
+        axs[j, 2].axhline(0, color="k", lw=0.7)
+        axs[j, 2].set_xscale("log")
+        axs[j, 2].set_title("B - A, 1/3-octave bands [dB] (95 %)")
+        axs[j, 2].set_xlabel("band centre [Hz]")
+    axs[0, 0].legend()
+    fig.suptitle(inst)
+    fig.tight_layout()
+    name = inst.replace("/", "_") + ".png"
+    fig.savefig(out / name, dpi=90)
+    plt.close(fig)
+    return name
+
+
+def _index(out: Path, summary: dict[str, Any], figs: list[str]) -> None:
+    rows = []
+    for inst, e in summary["instruments"].items():
+        for ch, ax in e.get("axes", {}).items():
+            big = ax["largest_band_diff"]
+            if big:
+                rows.append(f"<tr><td>{html.escape(inst)}</td><td>{html.escape(ch)}</td>"
+                            f"<td>{big['f_centre_hz']:.0f}</td><td>{big['diff_db']:+.1f}</td>"
+                            f"<td>[{big['ci95_lo_db']:+.1f}, {big['ci95_hi_db']:+.1f}]</td>"
+                            f"<td>{ax['mean_a']:.4g} / {ax['mean_b']:.4g}</td></tr>")
+    body = "".join(f'<h2>{html.escape(f[:-4])}</h2><img src="{html.escape(f)}" style="max-width:100%">' for f in figs)
+    (out / "index.html").write_text(
+        "<!doctype html><html><head><meta charset='utf-8'><title>vtrack compare</title></head><body>"
+        f"<h1>A: {html.escape(summary['a'])}<br>B: {html.escape(summary['b'])}</h1>"
+        f"<p>alignment: {html.escape(summary['alignment'])} (B shifted by {summary['shift_b_s']:.6f} s); "
+        f"window: {html.escape(summary['window'])}</p>"
+        "<table border=1 cellpadding=3><tr><th>instrument</th><th>axis</th><th>largest band diff at [Hz]</th>"
+        "<th>B-A [dB]</th><th>95 %</th><th>mean A / B</th></tr>" + "".join(rows) + "</table>" + body + "</body></html>")
