@@ -175,11 +175,17 @@ def _passby(rec: Recording, inst: str, t: NDArray, xa: NDArray, xb: NDArray):  #
     spans = np.asarray(c.track.layout.spans_m())
     sl = int(inst.split("/")[1][1:])
     arc = float(np.sum(spans[: sl - 1]))
-    tp, vp, _ = rec.read("wheel1/position")
-    pos = np.interp(t, tp, vp[:, 0])
-    wins = passby_windows(pos, arc, float(spans[sl - 1]), float(spans.sum()))
+    wins = []
+    for k in (1, 2):  # either wheel passing the sensor sleeper
+        if f"wheel{k}/position" not in rec.instruments:
+            continue
+        tp, vp, _ = rec.read(f"wheel{k}/position")
+        pos = np.interp(t, tp, vp[:, 0])
+        wins += passby_windows(pos, arc, float(spans[sl - 1]), float(spans.sum()))
+    # a window cut by the start or end of the record is not a pass-by
+    wins = [(a0, e0) for a0, e0 in wins if a0 > 0 and e0 < len(t)]
     if not wins:
-        return xa, xb, "the wheel does not pass the sensor: full window used"
+        return xa, xb, "no wheel passes the sensor: full window used"
     idx = np.concatenate([np.arange(s, e) for s, e in wins])
     return xa[idx], xb[idx], f"{len(wins)} pass-by window(s), one span centred on sleeper {sl}"
 

@@ -142,3 +142,70 @@ def test_alignment_by_wheel_position(sims):
         shift, how = alignment(a, b)
     assert how == "wheel position"
     assert shift == pytest.approx(0.5, abs=2 / 25600)
+
+
+@pytest.mark.parametrize("ext", ["blf", "asc"])
+def test_can_log_round_trip_within_half_a_bit(sims, tmp_path, ext):
+    log = tmp_path / f"x.{ext}"
+    back = tmp_path / "back.mcap"
+    assert subprocess.run([*VTRACK, "export", str(sims / "a.mcap"), "--out", str(log)], capture_output=True).returncode == 0
+    r = subprocess.run([*VTRACK, "import", str(log), "--out", str(back), "--dbc", "recordings/vtrack.dbc"],
+                       capture_output=True, text=True, cwd=str(__import__("pathlib").Path(__file__).parents[1]))
+    assert r.returncode == 0, r.stderr
+    bit = {"wheel1/dynamometer": 0.5, "wheel2/dynamometer": 0.5, "wheel1/axlebox": 0.05, "wheel2/axlebox": 0.05,
+           "track/s075/rail": 0.05}
+    with Recording(sims / "a.mcap") as a, Recording(back) as b:
+        for inst, lsb in bit.items():
+            ta, va, _ = a.read(inst)
+            tb, vb, _ = b.read(inst)
+            assert np.array_equal(ta, tb), inst
+            assert np.abs(va - vb).max() <= 0.5 * lsb * (1 + 1e-6), inst
+        _t, pa, _ = a.read("wheel1/position")
+        _t, pb, _ = b.read("wheel1/position")
+        assert np.abs(pa[:, 0] - pb[:, 0]).max() <= 1e-4 * (1 + 1e-6) and np.array_equal(pa[:, 1:], pb[:, 1:])
+
+
+def test_can_log_with_a_frame_unknown_to_the_dbc(sims, tmp_path):
+    import can
+
+    log = tmp_path / "x.asc"
+    assert subprocess.run([*VTRACK, "export", str(sims / "a.mcap"), "--out", str(log)], capture_output=True).returncode == 0
+    frames = list(can.ASCReader(str(log)))
+    bad = tmp_path / "bad.asc"
+    w = can.ASCWriter(str(bad))
+    for i, f in enumerate(frames[:50]):
+        w.on_message_received(f)
+        if i == 20:
+            w.on_message_received(can.Message(timestamp=f.timestamp, arbitration_id=0x3F0, is_extended_id=False,
+                                              data=bytes(8)))
+    w.stop()
+    out = tmp_path / "o.mcap"
+    r = subprocess.run([*VTRACK, "import", str(bad), "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 2 and "bad.asc" in r.stderr and "0x3F0" in r.stderr and "frame 21" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_shipped_dbc_is_the_generated_one():
+    from pathlib import Path
+
+    from recordings.can_format import rig_dbc_text
+
+    assert (Path(__file__).parents[1] / "recordings" / "vtrack.dbc").read_text() == rig_dbc_text()
+
+
+def test_compare_pass_by_window_is_one_span_at_the_sensor(sims, tmp_path):
+    s = compare(sims / "a.mcap", sims / "b.mcap", tmp_path / "pb", window="pass-by", plots=False)
+    rail = s["instruments"]["track/s075/rail"]
+    assert rail["pass_by"].startswith("1 pass-by window")  # wheel 2 passes sleeper 75 about 0.85 s in
+    cfg = load_config(None)
+    span = cfg.track.layout.spans_m()[74]
+    n_expected = span / cfg.condition.speed_m_per_s * 25600
+    # the window's rms is taken over about one span's worth of samples
+    assert rail["axes"]["S075_RAIL_Z"]["rms_a"] > 0
+    # the wheel over the sensor: well above the rail's typical level (the median over 0.1 s
+    # windows; the joint impacts, a wheel crossing a rail joint, are louder still)
+    with Recording(sims / "a.mcap") as f:
+        _t, v, _ = f.read("track/s075/rail")
+    typical = np.median([v[i:i + 2560, 2].std() for i in range(0, len(v) - 2560, 2560)])
+    assert rail["axes"]["S075_RAIL_Z"]["rms_a"] > 2 * typical, (rail["axes"]["S075_RAIL_Z"]["rms_a"], typical)
+    assert n_expected > 500

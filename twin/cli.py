@@ -381,12 +381,13 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-_READERS = {".csv": "csv", ".txt": "csv", ".tdms": "tdms", ".mf4": "mdf", ".mdf": "mdf"}
+_READERS = {".csv": "csv", ".txt": "csv", ".tdms": "tdms", ".mf4": "mdf", ".mdf": "mdf", ".blf": "can", ".asc": "can"}
 
 
 def cmd_import(args: argparse.Namespace) -> int:
     import dataclasses
 
+    from recordings.can_format import load_dbc, read_can_log
     from recordings.channel_map import MapError, load_map
     from recordings.csv_format import read_csv
     from recordings.mdf_format import read_mdf
@@ -402,7 +403,7 @@ def cmd_import(args: argparse.Namespace) -> int:
         raise BadInput(f"{out}: exists (vtrack does not overwrite a recording)")
     fmt = args.format or _READERS.get(src.suffix.lower())
     if fmt is None:
-        raise BadInput(f"{src}: unknown export format {src.suffix!r} (give --format csv|tdms|mdf)")
+        raise BadInput(f"{src}: unknown export format {src.suffix!r} (give --format csv|tdms|mdf|can)")
     if not src.exists():
         raise BadInput(f"{src}: no such file")
     known = {f.name for f in dataclasses.fields(OperatingCondition)}
@@ -417,7 +418,10 @@ def cmd_import(args: argparse.Namespace) -> int:
             raise BadInput(f"--condition {k}: not a number: {v!r}") from None
     try:
         cmap = load_map(args.map)
-        sig = {"csv": read_csv, "tdms": read_tdms, "mdf": read_mdf}[fmt](src, args.rate)
+        if fmt == "can":
+            sig = read_can_log(src, args.rate, load_dbc(args.dbc))
+        else:
+            sig = {"csv": read_csv, "tdms": read_tdms, "mdf": read_mdf}[fmt](src, args.rate)
         counts = write_recording(sig, cmap, out, str(src), rig=args.rig, run=args.run or src.stem, condition=cond)
     except (ImportError_, MapError) as exc:
         raise BadInput(str(exc)) from None
@@ -430,6 +434,7 @@ def cmd_import(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
+    from recordings.can_format import write_can_log
     from recordings.csv_format import write_csv
     from recordings.mcap_file import RecordingError
     from recordings.mdf_format import write_mdf
@@ -439,14 +444,14 @@ def cmd_export(args: argparse.Namespace) -> int:
     out = Path(args.out)
     fmt = _READERS.get(out.suffix.lower())
     if fmt is None:
-        raise BadInput(f"{out}: --out must end in .csv, .tdms or .mf4")
+        raise BadInput(f"{out}: --out must end in .csv, .tdms, .mf4, .blf or .asc")
     if out.exists():
         raise BadInput(f"{out}: exists (vtrack does not overwrite an export)")
     try:
         sig = signals_of_recording(args.file)
     except (RecordingError, ValueError) as exc:
         raise BadInput(str(exc)) from None
-    {"csv": write_csv, "tdms": write_tdms, "mdf": write_mdf}[fmt](sig, out)
+    {"csv": write_csv, "tdms": write_tdms, "mdf": write_mdf, "can": write_can_log}[fmt](sig, out)
     print(f"{args.file} -> {out}: {len(sig.channels)} channels, {sig.n} samples at {sig.rate_hz:g} Hz")
     return EXIT_OK
 
@@ -568,11 +573,12 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--json", action="store_true")
     rp.set_defaults(func=cmd_replay)
 
-    im = sub.add_parser("import", help="a measured DAQ export (CSV, TDMS, MDF4) -> rig recording")
+    im = sub.add_parser("import", help="a measured DAQ export (CSV, TDMS, MDF4, CAN log) -> rig recording")
     im.add_argument("src", metavar="SRC")
     im.add_argument("--out", required=True, metavar="F.mcap")
     im.add_argument("--map", default=None, metavar="MAP.toml", help="source channel -> rig channel, unit, scale")
-    im.add_argument("--format", choices=["csv", "tdms", "mdf"], default=None, help="default: from the extension")
+    im.add_argument("--format", choices=["csv", "tdms", "mdf", "can"], default=None, help="default: from the extension")
+    im.add_argument("--dbc", default=None, metavar="F.dbc", help="CAN logs: the DBC (default: recordings/vtrack.dbc)")
     im.add_argument("--rate", type=float, default=None, help="sample rate, Hz, when the file has no time base")
     im.add_argument("--condition", action="append", metavar="KEY=VALUE", help="operating condition, e.g. preload_n=4500")
     im.add_argument("--rig", default="vtrack1")
@@ -582,7 +588,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     ex = sub.add_parser("export", help="a rig recording -> CSV, TDMS or MDF4 (as a DAQ would export it)")
     ex.add_argument("file", metavar="F.mcap")
-    ex.add_argument("--out", required=True, metavar="G.csv|G.tdms|G.mf4")
+    ex.add_argument("--out", required=True, metavar="G.csv|G.tdms|G.mf4|G.blf|G.asc")
     ex.set_defaults(func=cmd_export)
 
     cp = sub.add_parser("compare", help="side-by-side spectra and band levels of two recordings (PNG, JSON, HTML)")
