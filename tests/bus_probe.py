@@ -1,6 +1,10 @@
-"""A subscriber process for the end-to-end tests and benches: counts what
-arrives per instrument (as a router at the endpoint, or as a client of it). Prints "ready" when subscribed; on SIGTERM prints a JSON
-summary (per instrument: messages, samples, sequence gaps, sha256 of each payload)."""
+"""A subscriber process for the end-to-end tests and benches: counts what arrives per
+instrument (as a router at the endpoint, or as a client of it). Prints "ready" when
+subscribed; on SIGTERM prints a JSON summary (per instrument: messages, samples,
+sequence gaps, sha256 of each payload; ``_order``: [instrument, sha256, receive time]
+in arrival order). The callback only stamps and keeps the payload (decoding happens at
+the end), so receive times are not delayed by the probe's own work - unless ``slow``
+asks for a deliberately slow subscriber."""
 
 from __future__ import annotations
 
@@ -19,26 +23,14 @@ def main() -> None:
     endpoint, rig = sys.argv[1], sys.argv[2]
     slow = float(sys.argv[3]) if len(sys.argv) > 3 else 0.0
     mode = sys.argv[4] if len(sys.argv) > 4 else "router"  # router: listen at endpoint; client: connect to it
-    lock = threading.Lock()
-    stats: dict[str, dict] = {}
-    order: list[list] = []  # [instrument, sha256, receive time (monotonic s)] in arrival order
+    got: list[tuple[float, str, bytes]] = []
 
     def on_sample(s) -> None:  # noqa: ANN001
+        t = time.monotonic()
         key = str(s.key_expr)
         if "/solver/" in key:
             return
-        data = s.payload.to_bytes()
-        b = decode(data)
-        with lock:
-            st = stats.setdefault(b.instrument, {"messages": 0, "samples": 0, "gaps": 0, "next": 0, "sha": [],
-                                                 "key": key})
-            if b.sequence != st["next"]:
-                st["gaps"] += 1
-            st["next"] = b.sequence + 1
-            st["messages"] += 1
-            st["samples"] += b.values.shape[0]
-            st["sha"].append(hashlib.sha256(data).hexdigest())
-            order.append([b.instrument, st["sha"][-1], time.monotonic()])
+        got.append((t, key, s.payload.to_bytes()))
         if slow:
             threading.Event().wait(slow)
 
@@ -59,9 +51,20 @@ def main() -> None:
     print("ready", flush=True)
     done.wait()
     sub.undeclare()
-    with lock:
-        stats["_order"] = order
-        print(json.dumps(stats), flush=True)
+    stats: dict = {}
+    order = []
+    for t, key, data in list(got):
+        b = decode(data)
+        st = stats.setdefault(b.instrument, {"messages": 0, "samples": 0, "gaps": 0, "next": 0, "sha": [], "key": key})
+        if b.sequence != st["next"]:
+            st["gaps"] += 1
+        st["next"] = b.sequence + 1
+        st["messages"] += 1
+        st["samples"] += b.values.shape[0]
+        st["sha"].append(hashlib.sha256(data).hexdigest())
+        order.append([b.instrument, st["sha"][-1], t])
+    stats["_order"] = order
+    print(json.dumps(stats), flush=True)
     session.close()
 
 

@@ -51,8 +51,12 @@ def config_dict(mode: str = "client", listen: Sequence[str] = (), connect: Seque
         usrpwd["dictionary_file"] = str(credentials_file)
     # a droppable (live-viewer) message waits at most 100 us for room (zenoh's default is
     # 1 ms, and 50 ms for a fragmented one): a congested viewer must not set the twin's pace
-    conf["transport"] = {"link": {"tx": {"queue": {"congestion_control": {
-        "drop": {"wait_before_drop": 100, "max_wait_before_drop_fragments": 1000}}}}}}
+    # and the data queue holds 16 batches, not 2: one instrument block is about one 64 KB
+    # batch, and a burst is 7 of them (every instrument at one instant); with 2 the third
+    # waited for the link
+    conf["transport"] = {"link": {"tx": {"queue": {
+        "congestion_control": {"drop": {"wait_before_drop": 100, "max_wait_before_drop_fragments": 1000}},
+        "size": {"data": 16}}}}}
     if usrpwd:
         conf["transport"]["auth"] = {"usrpwd": usrpwd}
     return conf

@@ -76,4 +76,6 @@ def replay(path: Path, speed: float = 1.0, loop: bool = False, rig: str | None =
     late_ms = sorted(x * 1e3 for x in late)
     return {"file": str(path), "lossless": lossless, "rig": rig, "run": run, "messages": n, "passes": passes, "span_s": span_s,
             "speed": speed, "late_ms_median": late_ms[len(late_ms) // 2] if late_ms else None,
-            "late_ms_max": late_ms[-1] if late_ms else None}
+            "late_ms_max": late_ms[-1] if late_ms else None,
+            "late_ms_p99": late_ms[int(0.99 * (len(late_ms) - 1))] if late_ms else None,
+            "late_max_at": int(max(range(len(late)), key=late.__getitem__)) if late else None}
