@@ -481,6 +481,50 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_can(args: argparse.Namespace) -> int:
+    from sensors.can_bus_load import plan
+    from sensors.can_emulator import can_sensors, emulation_dbc, run_emulation
+
+    sensors = can_sensors()
+    if args.dbc:
+        Path(args.dbc).write_text(emulation_dbc(sensors, args.fd))
+        print(f"wrote {args.dbc}: {len(sensors)} sensors, {'CAN FD' if args.fd else 'classic CAN'} layout")
+        if not args.source and not args.plan:
+            return EXIT_OK
+    if args.plan:
+        rows = []
+        for fd, nom, dat in ((False, 1e6, None), (True, 1e6, 2e6), (True, 1e6, 5e6)):
+            p = plan([(x.instrument, 3) for x in sensors], args.rate, fd, nom, dat)
+            rows.append(p)
+            if not args.json:
+                kind = f"CAN FD {nom / 1e6:g}/{dat / 1e6:g} Mbit/s" if fd else f"classic CAN {nom / 1e6:g} Mbit/s"
+                fit = "fits" if p["fits"] else f"does not fit: decimate by {p['decimation_to_fit']} ({p['rate_to_fit_hz']:g} Hz)"
+                print(f"{kind:24s} {len(sensors)} sensors at {args.rate:g} Hz: "
+                      f"{sum(x['frames_per_s'] for x in p['streams']):.0f} frames/s, load {100 * p['load']:.1f} % - {fit}")
+        if args.json:
+            print(json.dumps(rows))
+        return EXIT_OK
+    if not args.source:
+        raise BadInput("give --source F.mcap (a recording to emulate), --plan or --dbc F.dbc")
+    src = Path(args.source)
+    if not src.exists():
+        raise BadInput(f"{src}: no such recording")
+    log = Path(args.log) if args.log else None
+    if log is not None and log.suffix.lower() not in (".blf", ".asc"):
+        raise BadInput(f"{log}: --log must end in .blf or .asc")
+    try:
+        summary = run_emulation(src, args.interface, args.channel, args.fd, args.rate, args.bitrate, args.data_bitrate,
+                                log, realtime=not args.fast)
+    except ValueError as exc:
+        raise BadInput(str(exc)) from None
+    summary.pop("plan")
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"sent {summary['frames']} frames on {args.interface}:{args.channel} (bus load {100 * summary['load']:.1f} %)")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="vtrack", description="Digital twin of the TU Delft V-Track test rig.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -599,6 +643,21 @@ def build_parser() -> argparse.ArgumentParser:
                     help="pass-by: the rail sensor's one-span window around its sleeper")
     cp.add_argument("--json", action="store_true")
     cp.set_defaults(func=cmd_compare)
+
+    cn = sub.add_parser("can", help="the instruments as CAN sensors on a python-can bus (DAQ testing)")
+    cn.add_argument("--source", default=None, metavar="F.mcap", help="recording to emulate")
+    cn.add_argument("--interface", default="virtual", choices=["virtual", "udp_multicast", "socketcan"])
+    cn.add_argument("--channel", default="vtrack", help="bus channel (udp_multicast: an IPv4 group, e.g. 239.74.163.2)")
+    cn.add_argument("--fd", action="store_true", help="CAN FD frames (ten samples per frame)")
+    cn.add_argument("--bitrate", type=float, default=1e6, help="nominal bit rate, bit/s")
+    cn.add_argument("--data-bitrate", type=float, default=2e6, help="CAN FD data-phase bit rate, bit/s")
+    cn.add_argument("--rate", type=float, default=1000.0, help="sensor sample rate, Hz (divides the recording's)")
+    cn.add_argument("--log", default=None, metavar="F.blf|F.asc", help="also write every frame sent")
+    cn.add_argument("--dbc", default=None, metavar="F.dbc", help="write the sensors' DBC")
+    cn.add_argument("--plan", action="store_true", help="print the bus load at 1 Mbit/s classic and 2/5 Mbit/s FD")
+    cn.add_argument("--fast", action="store_true", help="send as fast as possible, not at the sensors' timing")
+    cn.add_argument("--json", action="store_true")
+    cn.set_defaults(func=cmd_can)
 
     rc = sub.add_parser("recover", help="rewrite a recording cut off by a crash as a finished MCAP file")
     rc.add_argument("file", metavar="F.mcap")
