@@ -57,7 +57,10 @@ def test_a_separate_receiver_decodes_every_frame(netns, source, tmp_path, fd, ra
     rx = subprocess.Popen([*netns, sys.executable, str(ROOT / "tests" / "can_receiver.py"), str(dbc), "udp_multicast",
                            GROUP, "fd" if fd else "classic"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                           cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)))
-    assert rx.stdout.readline().strip() == "ready"
+    line = rx.stdout.readline().strip()
+    if line != "ready":
+        rx.kill()
+        raise AssertionError(f"the receiver did not start: {rx.communicate()[1][-2000:]}")
     log = tmp_path / "sent.blf"
     tx = subprocess.run([*netns, *VTRACK, "can", "--source", str(source), "--interface", "udp_multicast", "--channel", GROUP,
                          "--rate", str(rate), "--log", str(log), "--json", *(["--fd"] if fd else []), *extra],
