@@ -76,13 +76,9 @@ def main() -> None:
     lines.append("")
     text = "\n".join(lines)
     print(text)
-    bm = ROOT / "BENCHMARKS.md"
-    old = bm.read_text()
-    start = old.find("## CAN emulation (issue 7)")
-    if start >= 0:
-        end = old.find("\n## ", start + 5)
-        old = old[:start] + (old[end + 1:] if end >= 0 else "")
-    bm.write_text(old.rstrip() + "\n\n" + text)
+    from benchmarks_md import write_section
+
+    write_section("## CAN emulation (issue 7)", text)
 
 
 if __name__ == "__main__":

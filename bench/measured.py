@@ -119,13 +119,9 @@ def main() -> None:
     ]
     text = "\n".join(lines)
     print(text)
-    bm = ROOT / "BENCHMARKS.md"
-    old = bm.read_text()
-    start = old.find("## Measured data (issue 6)")
-    if start >= 0:
-        end = old.find("\n## ", start + 5)
-        old = old[:start] + (old[end + 1:] if end >= 0 else "")
-    bm.write_text(old.rstrip() + "\n\n" + text)
+    from benchmarks_md import write_section
+
+    write_section("## Measured data (issue 6)", text)
 
 
 if __name__ == "__main__":

@@ -149,13 +149,9 @@ def main() -> None:
     lines += ["", "Plots: `bench/out/sensors_dynamometer_bands.png`, `bench/out/sensors_aba_vs_wheel.png`.", ""]
     text = "\n".join(lines)
     print(text)
-    bm = ROOT / "BENCHMARKS.md"
-    old = bm.read_text()
-    start = old.find("## Virtual instruments (issue 4)")
-    if start >= 0:
-        end = old.find("\n## ", start + 5)
-        old = old[:start] + (old[end + 1:] if end >= 0 else "")
-    bm.write_text(old.rstrip() + "\n\n" + text)
+    from benchmarks_md import write_section
+
+    write_section("## Virtual instruments (issue 4)", text)
 
 
 if __name__ == "__main__":
