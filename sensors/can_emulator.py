@@ -17,7 +17,7 @@ that does not fit is refused with the figure and what would fit, never thinned o
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -131,9 +131,85 @@ def frames(sensors: list[CanSensor], samples: dict[str, NDArray], rate_hz: float
             yield t, s.frame_id, msgs[s.message].encode(data, scaling=True, strict=False)
 
 
+@dataclass
+class Faults:
+    """Faults for DAQ testing, each switchable, all drawn from one seed.
+
+    - ``drop``: probability that a frame is not sent (the receiver sees the counter jump)
+    - ``bad_counter``: probability that a frame's counter byte has a flipped bit (a bit
+      error the CRC of a real bus would catch: the DAQ must reject the frame or see an
+      out-of-sequence counter)
+    - ``stuck``: (message, start s, duration s): the sensor repeats its last sample
+    - ``bus_off``: (start s, duration s): an error frame, then silence from every sensor
+    - ``drift_ppm``: message -> clock error; that sensor's frames come (1 + ppm 1e-6)
+      times slower (later) than nominal
+    """
+
+    drop: float = 0.0
+    bad_counter: float = 0.0
+    stuck: list[tuple[str, float, float]] = field(default_factory=list)
+    bus_off: list[tuple[float, float]] = field(default_factory=list)
+    drift_ppm: dict[str, float] = field(default_factory=dict)
+    seed: int = 0
+
+    @classmethod
+    def parse(cls, specs: list[str], seed: int = 0) -> Faults:
+        f = cls(seed=seed)
+        for spec in specs:
+            kind, _, arg = spec.partition("=")
+            parts = arg.split(":")
+            try:
+                if kind in ("drop", "bad_counter"):
+                    setattr(f, kind, float(arg))
+                    if not 0.0 <= getattr(f, kind) <= 1.0:
+                        raise ValueError
+                elif kind == "stuck":
+                    f.stuck.append((parts[0], float(parts[1]), float(parts[2])))
+                elif kind == "bus_off":
+                    f.bus_off.append((float(parts[0]), float(parts[1])))
+                elif kind == "drift":
+                    f.drift_ppm[parts[0]] = float(parts[1])
+                else:
+                    raise KeyError(kind)
+            except KeyError:
+                raise ValueError(f"--fault {spec}: unknown fault (drop, bad_counter, stuck, bus_off, drift)") from None
+            except (ValueError, IndexError):
+                raise ValueError(f"--fault {spec}: expected drop=P, bad_counter=P, stuck=MSG:START:DUR, "
+                                 "bus_off=START:DUR or drift=MSG:PPM") from None
+        return f
+
+
+def _with_faults(stream, sensors: list[CanSensor], samples: dict[str, NDArray], rate_hz: float, fd: bool,
+                 faults: Faults, db: Any):  # noqa: ANN001, ANN202
+    """The frame stream with the faults applied: (time, id, payload, is_error_frame)."""
+    rng = np.random.default_rng(faults.seed)
+    spf, _nb = frame_layout(3, fd)
+    for msg, t0, dur in faults.stuck:  # the sensor repeats its last value: done on the samples
+        v = samples[msg]
+        a, b = int(round(t0 * rate_hz)), int(round((t0 + dur) * rate_hz))
+        if 0 < a < len(v):
+            v[a:b] = v[a - 1]
+    by_id = {s.frame_id: s.message for s in sensors}
+    errored = set()
+    for t, fid, payload in stream(sensors, samples, rate_hz, fd, db):
+        name = by_id[fid]
+        t = t * (1.0 + 1e-6 * faults.drift_ppm.get(name, 0.0))
+        off = next(((a, d) for a, d in faults.bus_off if a <= t < a + d), None)
+        if off is not None:
+            if off not in errored:
+                errored.add(off)
+                yield t, 0, b"", True
+            continue
+        if faults.drop and rng.random() < faults.drop:
+            continue
+        if faults.bad_counter and rng.random() < faults.bad_counter:
+            payload = bytes([payload[0] ^ (1 << int(rng.integers(0, 8)))]) + payload[1:]
+        yield t, fid, payload, False
+
+
 def run_emulation(source: Path, interface: str, channel: str, fd: bool, rate_hz: float, bitrate: float,
                   data_bitrate: float, log: Path | None, realtime: bool = True, sset: SensorSet | None = None,
-                  max_load: float = 0.8) -> dict[str, Any]:
+                  max_load: float = 0.8, faults: Faults | None = None) -> dict[str, Any]:
     import can
     import cantools
 
@@ -154,18 +230,27 @@ def run_emulation(source: Path, interface: str, channel: str, fd: bool, rate_hz:
     if log is not None:
         writer = can.BLFWriter(str(log)) if log.suffix.lower() == ".blf" else can.ASCWriter(str(log))
     n = 0
+    n_err = 0
     t0 = time.monotonic()
     late = 0.0
+    stream = _with_faults(frames, sensors, samples, rate_hz, fd, faults or Faults(), db)
+    # drifting clocks reorder frames in time: send in time order
+    if faults is not None and faults.drift_ppm:
+        stream = iter(sorted(stream, key=lambda x: x[0]))
     try:
-        for t, fid, payload in frames(sensors, samples, rate_hz, fd, db):
+        for t, fid, payload, is_error in stream:
             if realtime:
                 due = t0 + t
                 now = time.monotonic()
                 if due > now:
                     time.sleep(due - now)
                 late = max(late, time.monotonic() - due)
-            m = can.Message(timestamp=t, arbitration_id=fid, is_extended_id=False, data=payload, is_fd=fd,
-                            bitrate_switch=fd, dlc=len(payload))
+            if is_error:
+                m = can.Message(timestamp=t, is_error_frame=True, is_extended_id=False, is_fd=fd)
+                n_err += 1
+            else:
+                m = can.Message(timestamp=t, arbitration_id=fid, is_extended_id=False, data=payload, is_fd=fd,
+                                bitrate_switch=fd, dlc=len(payload))
             bus.send(m)
             if writer is not None:
                 writer.on_message_received(m)
@@ -174,4 +259,5 @@ def run_emulation(source: Path, interface: str, channel: str, fd: bool, rate_hz:
         if writer is not None:
             writer.stop()
         bus.shutdown()
-    return {"frames": n, "load": p["load"], "plan": p, "max_late_s": late, "wall_s": time.monotonic() - t0}
+    return {"frames": n - n_err, "error_frames": n_err, "load": p["load"], "plan": p, "max_late_s": late,
+            "wall_s": time.monotonic() - t0}

@@ -23,6 +23,7 @@ def main() -> None:
     print("ready", flush=True)
     out: dict[str, dict] = {}
     unknown = 0
+    errors = 0
     first = None
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
@@ -32,13 +33,17 @@ def main() -> None:
                 break
             continue
         first = first or time.monotonic()
+        if m.is_error_frame:
+            errors += 1
+            continue
         try:
             msg = db.get_message_by_frame_id(m.arbitration_id)
         except KeyError:
             unknown += 1
             continue
         d = msg.decode(bytes(m.data), scaling=True)
-        o = out.setdefault(msg.name, {"counter": [], "status": [], "samples": []})
+        o = out.setdefault(msg.name, {"counter": [], "status": [], "samples": [], "t": []})
+        o["t"].append(time.monotonic())
         o["counter"].append(int(d["COUNTER"]))
         o["status"].append(int(d["STATUS"]))
         k = 0
@@ -46,7 +51,7 @@ def main() -> None:
             o["samples"].append([float(d[f"{a}{k}"]) for a in "XYZ"])
             k += 1
     bus.shutdown()
-    print(json.dumps({"messages": out, "unknown": unknown}), flush=True)
+    print(json.dumps({"messages": out, "unknown": unknown, "error_frames": errors}), flush=True)
 
 
 if __name__ == "__main__":

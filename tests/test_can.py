@@ -99,3 +99,46 @@ def test_plan_and_refusal(tmp_path, source):
     r = subprocess.run([*VTRACK, "can", "--source", str(source), "--rate", "25600", "--log", str(log)],
                        capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 2 and "1728 %" in r.stderr and "decimate by 22" in r.stderr and not log.exists()
+
+
+def test_injected_faults_are_seen_by_the_receiver_and_in_the_log(netns, source, tmp_path):
+    dbc = tmp_path / "sensors.dbc"
+    assert subprocess.run([*VTRACK, "can", "--dbc", str(dbc)], cwd=ROOT).returncode == 0
+    rx = subprocess.Popen([*netns, sys.executable, str(ROOT / "tests" / "can_receiver.py"), str(dbc), "udp_multicast",
+                           GROUP, "classic"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                          env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert rx.stdout.readline().strip() == "ready"
+    log = tmp_path / "faults.asc"
+    tx = subprocess.run([*netns, *VTRACK, "can", "--source", str(source), "--interface", "udp_multicast", "--channel",
+                         GROUP, "--rate", "640", "--log", str(log), "--json", "--seed", "7",
+                         "--fault", "drop=0.05", "--fault", "bad_counter=0.01", "--fault", "bus_off=0.3:0.1",
+                         "--fault", "stuck=W1_DYN:0.5:0.2", "--fault", "drift=W2_ABA:3000"],
+                        capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert tx.returncode == 0, tx.stderr
+    sent = json.loads(tx.stdout)
+    got = json.loads(rx.communicate(timeout=60)[0].strip().splitlines()[-1])
+    assert got["error_frames"] == 1 == sent["error_frames"]  # the bus-off announces itself
+    n_rx = sum(len(m["counter"]) for m in got["messages"].values())
+    assert n_rx == sent["frames"]
+    assert n_rx < 0.87 * 5 * 640  # 0.1 s of bus-off and 5 % drops are missing
+    for name, m in got["messages"].items():
+        c = np.array(m["counter"])
+        steps = np.diff(c) % 256
+        assert np.sum(steps > 1) >= 10, name  # counter jumps: the dropped frames and the bus-off gap
+        t = np.array(m["t"])
+        assert np.max(np.diff(t)) > 0.09, name  # silence during the bus-off
+    # the stuck dynamometer repeats one value for 0.2 s (about 128 samples): a run no live sensor has
+    z = np.array(got["messages"]["W1_DYN"]["samples"])[:, 2]
+    runs = np.diff(np.flatnonzero(np.diff(np.concatenate([[np.nan], z, [np.nan]])) != 0))
+    assert runs.max() >= 100
+    assert np.array(got["messages"]["W1_ABA"]["samples"])[:, 2].std() > 0
+    # the drifting clock: W2_ABA's frames fall behind W1_ABA's, by about 3000 ppm of the time
+    a = np.array(got["messages"]["W1_ABA"]["t"])
+    b = np.array(got["messages"]["W2_ABA"]["t"])
+    assert b[-1] - a[-1] > 0.5 * 3000e-6 * 0.9
+    # and the log holds what was put on the bus: the error frame and the frames sent
+    import can
+
+    logged = list(can.ASCReader(str(log)))
+    assert sum(1 for f in logged if f.is_error_frame) == 1
+    assert sum(1 for f in logged if not f.is_error_frame) == sent["frames"]

@@ -512,9 +512,12 @@ def cmd_can(args: argparse.Namespace) -> int:
     log = Path(args.log) if args.log else None
     if log is not None and log.suffix.lower() not in (".blf", ".asc"):
         raise BadInput(f"{log}: --log must end in .blf or .asc")
+    from sensors.can_emulator import Faults
+
     try:
+        faults = Faults.parse(args.fault or [], args.seed)
         summary = run_emulation(src, args.interface, args.channel, args.fd, args.rate, args.bitrate, args.data_bitrate,
-                                log, realtime=not args.fast)
+                                log, realtime=not args.fast, faults=faults)
     except ValueError as exc:
         raise BadInput(str(exc)) from None
     summary.pop("plan")
@@ -656,6 +659,9 @@ def build_parser() -> argparse.ArgumentParser:
     cn.add_argument("--dbc", default=None, metavar="F.dbc", help="write the sensors' DBC")
     cn.add_argument("--plan", action="store_true", help="print the bus load at 1 Mbit/s classic and 2/5 Mbit/s FD")
     cn.add_argument("--fast", action="store_true", help="send as fast as possible, not at the sensors' timing")
+    cn.add_argument("--fault", action="append", metavar="SPEC",
+                    help="drop=P, bad_counter=P, stuck=MSG:START:DUR, bus_off=START:DUR, drift=MSG:PPM (repeatable)")
+    cn.add_argument("--seed", type=int, default=0, help="seed of the faults' random draws")
     cn.add_argument("--json", action="store_true")
     cn.set_defaults(func=cmd_can)
 
