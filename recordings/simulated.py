@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from recordings.block_schema import Block, encode
+from recordings.block_schema import encode
 from recordings.mcap_file import RecordingWriter, channel_metadata, run_metadata
 from solver_bridge.rolling import RollingRun
 from solver_bridge.state_wire import block_arrays
@@ -17,36 +17,24 @@ from twin.config import RigConfig, dump_config
 def record_simulation(cfg: RigConfig, duration_s: float, out: str | Path, run: str = "sim",
                       block_samples: int = 5120, effects: list[str] | None = None) -> dict[str, int]:
     """Simulate ``duration_s`` and write the recording; returns samples per instrument."""
-    from twin.live import _position_blocks  # the run's position stream, shared
     import numpy as np
 
-    ins = cfg.instruments()
+    from twin.rig_stream import RigStream
+
+    stream = RigStream(cfg.instruments(), run, np.asarray(cfg.track.layout.spans_m(), float))
     rr = RollingRun(cfg.rolling_inputs(), duration_s=duration_s)
-    spans = np.asarray(cfg.track.layout.spans_m(), float)
-    circ = float(spans.sum())
     meta = {
         "vtrack.run": run_metadata(run, cfg.rig_name, "simulated", 0, duration_s=str(duration_s),
                                    effects=json.dumps(effects or []), condition=json.dumps(cfg.condition.__dict__)),
         "vtrack.rig": {"config_toml": dump_config(cfg)},
     }
     counts: dict[str, int] = {}
-    seqs: dict[str, int] = {}
-    first_in = 0
-    first_out = 0
     out = Path(out)
     tmp = out.with_name(out.name + ".part")
     with RecordingWriter(tmp, meta) as w:
         for b in rr.blocks(duration_s, block_samples):
-            arrays = block_arrays(b, cfg.track.layout.sensor_sleeper)
-            blocks = [Block(x.instrument, run, 0, x.first_sample, x.t0_s, x.rate_hz, x.channels, x.units, x.values,
-                            x.clipped) for x in ins.process(arrays)]
-            blocks += _position_blocks(arrays, first_in, ins.bank.decimation, ins.rate, run, 0, first_out, spans, circ)
-            for x in blocks:
-                x.sequence = seqs.get(x.instrument, 0)
-                seqs[x.instrument] = x.sequence + 1
+            for x in stream.blocks(block_arrays(b, cfg.track.layout.sensor_sleeper)):
                 w.write(x.instrument, encode(x), int(round(x.t0_s * 1e9)), channel_metadata(x))
                 counts[x.instrument] = counts.get(x.instrument, 0) + x.values.shape[0]
-            first_in += b.t_s.size
-            first_out += blocks[0].values.shape[0]
     tmp.replace(out)
     return counts

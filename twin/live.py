@@ -22,12 +22,12 @@ from typing import Any
 
 import numpy as np
 
-from recordings.block_schema import Block, encode
+from recordings.block_schema import encode
 from recordings.mcap_file import RecordingWriter, channel_metadata, run_metadata
-from solver_bridge.rolling import nearest_sleeper
 from solver_bridge.state_wire import unpack
 from twin.bus import DEFAULT_ENDPOINT, control_key, instrument_key, open_session, state_key
 from twin.config import RigConfig, dump_config
+from twin.rig_stream import RigStream
 
 
 class RunFailed(Exception):
@@ -60,22 +60,6 @@ def _query(session: Any, key: str, payload: bytes | None = None, timeout: float 
 def _alive(session: Any, rig: str) -> bool:
     """Is the solver's liveliness token on the bus?"""
     return any(r.ok is not None for r in session.liveliness().get(control_key(rig, "alive"), timeout=2.0))
-
-
-def _position_blocks(arrays: dict[str, np.ndarray], first_in: int, dec: int, rate: float, run: str, seq: int,
-                     first_out: int, spans: np.ndarray, circ: float) -> list[Block]:
-    sleeper_arc = np.concatenate([[0.0], np.cumsum(spans)[:-1]])
-    out = []
-    for k in (1, 2):
-        pos = arrays[f"w{k}_position"]
-        # the DAQ keeps samples first_in % dec == 0 of the solver's stream (phase 0)
-        start = (-first_in) % dec
-        p = pos[start::dec]
-        arc = np.mod(p, circ)
-        vals = np.column_stack([arc, nearest_sleeper(arc, sleeper_arc, circ), np.floor(p / circ)])
-        out.append(Block(f"wheel{k}/position", run, seq, first_out, first_out / rate, rate, ("arc", "sleeper", "lap"),
-                         ("m", "1", "1"), vals.astype(float), np.zeros(vals.shape, bool)))
-    return out
 
 
 def run_live(cfg: RigConfig, opt: RunOptions) -> dict[str, Any]:
@@ -116,11 +100,8 @@ def run_live(cfg: RigConfig, opt: RunOptions) -> dict[str, Any]:
         summary["solver"] = {"pid": info.get("pid"), "started_here": proc is not None}
         sub = session.declare_subscriber(state_key(opt.rig, run), lambda s: inbox.put(s.payload.to_bytes()))
         ins = cfg.instruments(compensation=opt.compensation)
-        dec = ins.bank.decimation
-        spans = np.asarray(cfg.track.layout.spans_m(), float)
-        circ = float(spans.sum())
+        stream = RigStream(ins, run, np.asarray(cfg.track.layout.spans_m(), float))
         pubs: dict[str, Any] = {}
-        seqs: dict[str, int] = {}
         counts: dict[str, int] = {}
         start_ns = time.time_ns()
         if opt.record is not None:
@@ -149,7 +130,6 @@ def run_live(cfg: RigConfig, opt: RunOptions) -> dict[str, Any]:
         last_rx = wall0
         last_progress = wall0
         sim_s = 0.0
-        first_out = 0
         first_rx: float | None = None
         sim_first: float | None = None
         while True:
@@ -178,14 +158,7 @@ def run_live(cfg: RigConfig, opt: RunOptions) -> dict[str, Any]:
                 raise RunFailed(f"solver failed at {sim_s:.2f} s: {header['error']}")
             if header.get("end"):
                 break
-            blocks = ins.process(arrays)
-            rate = ins.rate
-            out = [Block(b.instrument, run, 0, b.first_sample, b.t0_s, b.rate_hz, b.channels, b.units, b.values,
-                         b.clipped) for b in blocks]
-            out += _position_blocks(arrays, header["first_sample"], dec, rate, run, 0, first_out, spans, circ)
-            for b in out:
-                b.sequence = seqs.get(b.instrument, 0)
-                seqs[b.instrument] = b.sequence + 1
+            for b in stream.blocks(arrays):
                 payload = encode(b)
                 pub = pubs.get(b.instrument)
                 if pub is None:
@@ -197,7 +170,6 @@ def run_live(cfg: RigConfig, opt: RunOptions) -> dict[str, Any]:
                 if writer is not None:
                     writer.write(b.instrument, payload, start_ns + int(round(b.t0_s * 1e9)), channel_metadata(b))
                 counts[b.instrument] = counts.get(b.instrument, 0) + b.values.shape[0]
-            first_out += out[0].values.shape[0] if out else 0
             sim_s = (header["first_sample"] + header["n"]) / header["fs"]
             if opt.realtime:
                 # rig time runs with the wall clock from the first block on (the solver's
@@ -213,14 +185,14 @@ def run_live(cfg: RigConfig, opt: RunOptions) -> dict[str, Any]:
         wall = time.monotonic() - wall0
         # streaming: from the first block to the end (the solver's set-up - model, modal
         # basis, kernel - excluded), comparable with the bare solver's blocks loop
-        stream = time.monotonic() - (first_rx or wall0)
+        stream_s = time.monotonic() - (first_rx or wall0)
         first_block_s = (first_rx or wall0) - wall0
         summary.update({"duration_s": sim_s, "wall_s": wall, "real_time_factor": sim_s / wall if wall > 0 else None,
                         "setup_s": first_block_s,
-                        "streaming_real_time_factor": (sim_s - opt.block_samples / header.get("fs", 51200.0)) / stream
-                        if stream > 0 else None,
+                        "streaming_real_time_factor": (sim_s - opt.block_samples / header.get("fs", 51200.0)) / stream_s
+                        if stream_s > 0 else None,
                         "daq_rate_hz": ins.rate, "blocks": expected - 1})
-        summary["instruments"] = {k: {"samples": v, "messages": seqs[k]} for k, v in counts.items()}
+        summary["instruments"] = {k: {"samples": v, "messages": stream.sequences[k]} for k, v in counts.items()}
         sub.undeclare()
         return summary
     except KeyboardInterrupt:
