@@ -90,6 +90,34 @@ def emulation_dbc(sensors: list[CanSensor], fd: bool) -> str:
     return "\n".join(lines) + "\n"
 
 
+class Decimator:
+    """A smart sensor's own converter, streaming: order-8 Chebyshev I anti-alias low-pass
+    at 0.8 of the new Nyquist (scipy.signal.decimate's IIR design, as second-order
+    sections with the state carried between blocks), then every q-th sample from the
+    first; the output does not depend on how the input is cut into blocks."""
+
+    def __init__(self, q: int, n_axes: int = 3) -> None:
+        self.q = q
+        self.sos = signal.cheby1(8, 0.05, 0.8 / q, output="sos") if q > 1 else None
+        self.zi = np.zeros((0 if self.sos is None else self.sos.shape[0], 2, n_axes))
+        self.phase = 0  # input samples to skip before the next output sample
+
+    def push(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        if self.sos is None:
+            return np.array(x, dtype=float)
+        y, self.zi = signal.sosfilt(self.sos, x, axis=0, zi=self.zi)
+        out = y[self.phase :: self.q]
+        self.phase = (self.phase - x.shape[0]) % self.q
+        return out
+
+
+def decimation(src_rate_hz: float, rate_hz: float) -> int:
+    q = src_rate_hz / rate_hz
+    if abs(q - round(q)) > 1e-9 or round(q) < 1:
+        raise ValueError(f"--rate {rate_hz:g} Hz must divide the source's {src_rate_hz:g} Hz")
+    return int(round(q))
+
+
 def sensor_samples(rec: Recording, sensors: list[CanSensor], rate_hz: float) -> tuple[float, dict[str, NDArray]]:
     """Each sensor's samples at ``rate_hz`` (n x 3, engineering units) from a recording."""
     out = {}
@@ -99,36 +127,90 @@ def sensor_samples(rec: Recording, sensors: list[CanSensor], rate_hz: float) -> 
             raise ValueError(f"{rec.path}: no instrument {s.instrument!r} to emulate")
         _t, v, _c = rec.read(s.instrument)
         src_rate = rec.instruments[s.instrument].rate_hz
-        q = src_rate / rate_hz
-        if abs(q - round(q)) > 1e-9 or round(q) < 1:
-            raise ValueError(f"--rate {rate_hz:g} Hz must divide the recording's {src_rate:g} Hz")
-        q = int(round(q))
-        out[s.message] = signal.decimate(v, q, ftype="iir", axis=0, zero_phase=False) if q > 1 else v.copy()
+        out[s.message] = Decimator(decimation(src_rate, rate_hz)).push(v)
     return float(src_rate or rate_hz), out
 
 
-def frames(sensors: list[CanSensor], samples: dict[str, NDArray], rate_hz: float, fd: bool, db: Any):  # noqa: ANN401
-    """(time_s, frame_id, payload) in time order."""
-    spf, nbytes = frame_layout(3, fd)
-    msgs = {s.message: db.get_message_by_name(s.message) for s in sensors}
-    n = min(len(v) for v in samples.values())
-    n -= n % spf
-    for f in range(n // spf):
-        t = f * spf / rate_hz
-        for s in sensors:
-            v = samples[s.message]
-            data: dict[str, float] = {"COUNTER": f % 256}
-            status = 0
-            for k in range(spf):
-                for j, a in enumerate(AXES):
-                    lim = 32767 * s.scale[j]
-                    x = float(v[f * spf + k, j])
-                    if abs(x) > lim:
-                        status |= 2
-                        x = lim if x > 0 else -lim
-                    data[f"{a}{k}"] = x
-            data["STATUS"] = status
-            yield t, s.frame_id, msgs[s.message].encode(data, scaling=True, strict=False)
+@dataclass
+class SensorFrame:
+    """One frame's worth of one sensor's samples, before encoding."""
+
+    t_s: float
+    sensor: CanSensor
+    index: int  # frame number since the start (the counter is index % 256)
+    samples: NDArray[np.float64]  # (samples per frame, 3)
+
+
+class FrameAssembler:
+    """Cuts each sensor's sample stream into frames and hands them out in time order,
+    all sensors in step: frame f of every sensor before frame f + 1 of any. A sensor
+    whose samples were lost (a live stream's gap) skips the frames they would have
+    filled, so its counter jumps there as a real sensor's would after lost frames."""
+
+    def __init__(self, sensors: list[CanSensor], rate_hz: float, fd: bool) -> None:
+        self.sensors = sensors
+        self.rate = rate_hz
+        self.spf, _nb = frame_layout(3, fd)
+        self._buf: dict[str, list[NDArray]] = {s.message: [] for s in sensors}
+        self._n: dict[str, int] = {s.message: 0 for s in sensors}  # samples buffered
+        self._first: dict[str, int] = {s.message: 0 for s in sensors}  # sample index of the buffer's first
+        self._next_f = 0
+        self.lost_frames = 0
+
+    def push(self, message: str, samples: NDArray[np.float64], first_index: int | None = None,
+             gap: bool = True) -> None:
+        """Samples of one sensor; ``first_index`` (sample number at ``rate_hz``) places
+        them after a gap (``gap``) or at the start of a stream joined late, otherwise
+        they follow the previous ones."""
+        end = self._first[message] + self._n[message]
+        if first_index is not None and first_index > end:
+            # drop the partial frame and restart at the next whole frame
+            skip = -(-first_index // self.spf) * self.spf
+            if gap:
+                self.lost_frames += skip // self.spf - self._first[message] // self.spf
+            self._buf[message], self._n[message], self._first[message] = [], 0, skip
+            cut = skip - first_index
+            samples = samples[cut:]
+        self._buf[message].append(samples)
+        self._n[message] += samples.shape[0]
+
+    def frames(self, final: bool = False) -> list[SensorFrame]:
+        """The frames every sensor has reached (``final``: everything complete)."""
+        horizon = [(self._first[m] + self._n[m]) // self.spf for m in self._buf]
+        upto = max(horizon) if final else min(horizon)
+        out = []
+        cat = {m: (np.concatenate(b) if len(b) > 1 else (b[0] if b else np.zeros((0, 3)))) for m, b in self._buf.items()}
+        for f in range(self._next_f, upto):
+            for s in self.sensors:
+                m = s.message
+                a = f * self.spf - self._first[m]
+                if a < 0 or a + self.spf > cat[m].shape[0]:
+                    continue  # lost, or not reached (only when final)
+                out.append(SensorFrame(f * self.spf / self.rate, s, f, cat[m][a : a + self.spf]))
+        self._next_f = max(self._next_f, upto)
+        for m, v in cat.items():  # keep what is not yet framed
+            keep = max(0, self._next_f * self.spf - self._first[m])
+            keep = min(keep, v.shape[0])
+            self._buf[m] = [v[keep:]] if v.shape[0] > keep else []
+            self._first[m] += keep
+            self._n[m] -= keep
+        return out
+
+
+def encode_frame(fr: SensorFrame, msg: Any) -> bytes:  # noqa: ANN401 (a cantools message)
+    data: dict[str, float] = {"COUNTER": fr.index % 256}
+    status = 0
+    s = fr.sensor
+    for k in range(fr.samples.shape[0]):
+        for j, a in enumerate(AXES):
+            lim = 32767 * s.scale[j]
+            x = float(fr.samples[k, j])
+            if abs(x) > lim:
+                status |= 2
+                x = lim if x > 0 else -lim
+            data[f"{a}{k}"] = x
+    data["STATUS"] = status
+    return msg.encode(data, scaling=True, strict=False)
 
 
 @dataclass
@@ -179,38 +261,106 @@ class Faults:
         return f
 
 
-def _with_faults(stream, sensors: list[CanSensor], samples: dict[str, NDArray], rate_hz: float, fd: bool,
-                 faults: Faults, db: Any):  # noqa: ANN001, ANN202
-    """The frame stream with the faults applied: (time, id, payload, is_error_frame)."""
-    rng = np.random.default_rng(faults.seed)
-    spf, _nb = frame_layout(3, fd)
-    for msg, t0, dur in faults.stuck:  # the sensor repeats its last value: done on the samples
-        v = samples[msg]
-        a, b = int(round(t0 * rate_hz)), int(round((t0 + dur) * rate_hz))
-        if 0 < a < len(v):
-            v[a:b] = v[a - 1]
-    by_id = {s.frame_id: s.message for s in sensors}
-    errored = set()
-    for t, fid, payload in stream(sensors, samples, rate_hz, fd, db):
-        name = by_id[fid]
-        t = t * (1.0 + 1e-6 * faults.drift_ppm.get(name, 0.0))
-        off = next(((a, d) for a, d in faults.bus_off if a <= t < a + d), None)
-        if off is not None:
-            if off not in errored:
-                errored.add(off)
-                yield t, 0, b"", True
-            continue
-        if faults.drop and rng.random() < faults.drop:
-            continue
-        if faults.bad_counter and rng.random() < faults.bad_counter:
-            payload = bytes([payload[0] ^ (1 << int(rng.integers(0, 8)))]) + payload[1:]
-        yield t, fid, payload, False
+class FaultInjector:
+    """Applies :class:`Faults` to the frame stream, frame by frame (so it works on a
+    live stream as on a file): yields (time, id, payload, is_error_frame)."""
+
+    def __init__(self, faults: Faults, rate_hz: float, db: Any) -> None:  # noqa: ANN401
+        self.f = faults
+        self.dt = 1.0 / rate_hz
+        self.rng = np.random.default_rng(faults.seed)
+        self.msgs: dict[str, Any] = {}
+        self.db = db
+        self._held: dict[tuple[str, float], NDArray] = {}
+        self._last: dict[str, NDArray] = {}
+        self._errored: set[tuple[float, float]] = set()
+
+    def __call__(self, frames: list[SensorFrame]):  # noqa: ANN204
+        f = self.f
+        for fr in frames:
+            s = fr.sensor
+            samples = fr.samples
+            for msg, t0, dur in f.stuck:  # the sensor repeats its last value from t0 on
+                if msg != s.message:
+                    continue
+                ts = fr.t_s + np.arange(samples.shape[0]) * self.dt
+                inside = (ts >= t0) & (ts < t0 + dur)
+                if inside.any():
+                    key = (msg, t0)
+                    if key not in self._held:
+                        first = int(np.argmax(inside))
+                        prev = samples[first - 1] if first > 0 else self._last.get(msg, samples[0])
+                        self._held[key] = np.array(prev)
+                    samples = samples.copy()
+                    samples[inside] = self._held[key]
+            self._last[s.message] = fr.samples[-1]
+            t = fr.t_s * (1.0 + 1e-6 * f.drift_ppm.get(s.message, 0.0))
+            off = next(((a, d) for a, d in f.bus_off if a <= t < a + d), None)
+            if off is not None:
+                if off not in self._errored:
+                    self._errored.add(off)
+                    yield t, 0, b"", True
+                continue
+            if f.drop and self.rng.random() < f.drop:
+                continue
+            if s.message not in self.msgs:
+                self.msgs[s.message] = self.db.get_message_by_name(s.message)
+            payload = encode_frame(SensorFrame(fr.t_s, s, fr.index, samples), self.msgs[s.message])
+            if f.bad_counter and self.rng.random() < f.bad_counter:
+                payload = bytes([payload[0] ^ (1 << int(self.rng.integers(0, 8)))]) + payload[1:]
+            yield t, s.frame_id, payload, False
 
 
-def run_emulation(source: Path, interface: str, channel: str, fd: bool, rate_hz: float, bitrate: float,
-                  data_bitrate: float, log: Path | None, realtime: bool = True, sset: SensorSet | None = None,
-                  max_load: float = 0.8, faults: Faults | None = None) -> dict[str, Any]:
-    import can
+class CanSender:
+    """The python-can side: one bus, an optional log, frames sent at their due time."""
+
+    def __init__(self, interface: str, channel: str, fd: bool, log: Path | None, realtime: bool) -> None:
+        import can
+
+        self.can = can
+        kw: dict[str, Any] = {"interface": interface, "channel": channel}
+        if interface == "udp_multicast":
+            kw.update(fd=fd, hop_limit=1)
+        elif interface == "virtual":
+            kw.update(receive_own_messages=False)
+        self.bus = can.Bus(**kw)
+        self.writer = None
+        if log is not None:
+            self.writer = can.BLFWriter(str(log)) if log.suffix.lower() == ".blf" else can.ASCWriter(str(log))
+        self.fd = fd
+        self.realtime = realtime
+        self.t0: float | None = None  # wall clock (monotonic) of stream time 0
+        self.frames = 0
+        self.error_frames = 0
+        self.max_late_s = 0.0
+
+    def send(self, t: float, fid: int, payload: bytes, is_error: bool) -> None:
+        can = self.can
+        if self.realtime and self.t0 is not None:
+            due = self.t0 + t
+            now = time.monotonic()
+            if due > now:
+                time.sleep(due - now)
+            self.max_late_s = max(self.max_late_s, time.monotonic() - due)
+        if is_error:
+            m = can.Message(timestamp=t, is_error_frame=True, is_extended_id=False, is_fd=self.fd)
+            self.error_frames += 1
+        else:
+            m = can.Message(timestamp=t, arbitration_id=fid, is_extended_id=False, data=payload, is_fd=self.fd,
+                            bitrate_switch=self.fd, dlc=len(payload))
+            self.frames += 1
+        self.bus.send(m)
+        if self.writer is not None:
+            self.writer.on_message_received(m)
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.stop()
+        self.bus.shutdown()
+
+
+def _prepare(sset: SensorSet | None, rate_hz: float, fd: bool, bitrate: float, data_bitrate: float,
+             max_load: float) -> tuple[list[CanSensor], dict[str, Any], Any]:
     import cantools
 
     sensors = can_sensors(sset)
@@ -218,46 +368,31 @@ def run_emulation(source: Path, interface: str, channel: str, fd: bool, rate_hz:
     if not p["fits"]:
         raise ValueError(refusal(p))
     db = cantools.database.load_string(emulation_dbc(sensors, fd), database_format="dbc")
+    return sensors, p, db
+
+
+def run_emulation(source: Path, interface: str, channel: str, fd: bool, rate_hz: float, bitrate: float,
+                  data_bitrate: float, log: Path | None, realtime: bool = True, sset: SensorSet | None = None,
+                  max_load: float = 0.8, faults: Faults | None = None) -> dict[str, Any]:
+    """Emulate the sensors from a recording: every frame, at the sensors' timing."""
+    sensors, p, db = _prepare(sset, rate_hz, fd, bitrate, data_bitrate, max_load)
     with Recording(source) as rec:
         _src, samples = sensor_samples(rec, sensors, rate_hz)
-    kw: dict[str, Any] = {"interface": interface, "channel": channel}
-    if interface == "udp_multicast":
-        kw.update(fd=fd, hop_limit=1)
-    elif interface == "virtual":
-        kw.update(receive_own_messages=False)
-    bus = can.Bus(**kw)
-    writer = None
-    if log is not None:
-        writer = can.BLFWriter(str(log)) if log.suffix.lower() == ".blf" else can.ASCWriter(str(log))
-    n = 0
-    n_err = 0
-    t0 = time.monotonic()
-    late = 0.0
-    stream = _with_faults(frames, sensors, samples, rate_hz, fd, faults or Faults(), db)
-    # drifting clocks reorder frames in time: send in time order
-    if faults is not None and faults.drift_ppm:
+    asm = FrameAssembler(sensors, rate_hz, fd)
+    for s in sensors:
+        asm.push(s.message, samples[s.message])
+    faults = faults or Faults()
+    inject = FaultInjector(faults, rate_hz, db)
+    stream = inject(asm.frames())
+    if faults.drift_ppm:  # drifting clocks reorder frames in time: send in time order
         stream = iter(sorted(stream, key=lambda x: x[0]))
+    tx = CanSender(interface, channel, fd, log, realtime)
+    t0 = time.monotonic()
+    tx.t0 = t0
     try:
-        for t, fid, payload, is_error in stream:
-            if realtime:
-                due = t0 + t
-                now = time.monotonic()
-                if due > now:
-                    time.sleep(due - now)
-                late = max(late, time.monotonic() - due)
-            if is_error:
-                m = can.Message(timestamp=t, is_error_frame=True, is_extended_id=False, is_fd=fd)
-                n_err += 1
-            else:
-                m = can.Message(timestamp=t, arbitration_id=fid, is_extended_id=False, data=payload, is_fd=fd,
-                                bitrate_switch=fd, dlc=len(payload))
-            bus.send(m)
-            if writer is not None:
-                writer.on_message_received(m)
-            n += 1
+        for item in stream:
+            tx.send(*item)
     finally:
-        if writer is not None:
-            writer.stop()
-        bus.shutdown()
-    return {"frames": n - n_err, "error_frames": n_err, "load": p["load"], "plan": p, "max_late_s": late,
-            "wall_s": time.monotonic() - t0}
+        tx.close()
+    return {"frames": tx.frames, "error_frames": tx.error_frames, "load": p["load"], "plan": p,
+            "max_late_s": tx.max_late_s, "wall_s": time.monotonic() - t0}

@@ -20,12 +20,23 @@ def main() -> None:
     if interface == "udp_multicast":
         kw.update(fd=fd, hop_limit=1)
     bus = can.Bus(**kw)
+    if interface == "udp_multicast":
+        # a DAQ host's receive buffer, not the 200 KB default: a busy 2-core machine
+        # (the test suite beside it) must not make the kernel drop datagrams
+        import socket
+
+        sock = bus._multicast._socket
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, getattr(socket, "SO_RCVBUFFORCE", 33), 16 << 20)
+        except OSError:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 16 << 20)
     print("ready", flush=True)
     out: dict[str, dict] = {}
     unknown = 0
     errors = 0
     first = None
     deadline = time.monotonic() + 120
+    raw = []  # received as fast as possible, decoded after the bus went quiet
     while time.monotonic() < deadline:
         m = bus.recv(timeout=1.0)
         if m is None:
@@ -33,6 +44,8 @@ def main() -> None:
                 break
             continue
         first = first or time.monotonic()
+        raw.append((time.monotonic(), m))
+    for t, m in raw:
         if m.is_error_frame:
             errors += 1
             continue
@@ -43,7 +56,7 @@ def main() -> None:
             continue
         d = msg.decode(bytes(m.data), scaling=True)
         o = out.setdefault(msg.name, {"counter": [], "status": [], "samples": [], "t": []})
-        o["t"].append(time.monotonic())
+        o["t"].append(t)
         o["counter"].append(int(d["COUNTER"]))
         o["status"].append(int(d["STATUS"]))
         k = 0

@@ -142,3 +142,44 @@ def test_injected_faults_are_seen_by_the_receiver_and_in_the_log(netns, source, 
     logged = list(can.ASCReader(str(log)))
     assert sum(1 for f in logged if f.is_error_frame) == 1
     assert sum(1 for f in logged if not f.is_error_frame) == sent["frames"]
+
+
+def test_live_source_sends_the_frames_of_the_running_twin(netns, tmp_path, _session_cache):
+    """`vtrack can --source live` against a real `vtrack run` (hub, solver process, zenoh),
+    all inside the namespace: a receiving process decodes the frames, and they are the
+    frames a file emulation of the run's own recording gives."""
+    rate = 640.0
+    dbc = tmp_path / "sensors.dbc"
+    assert subprocess.run([*VTRACK, "can", "--dbc", str(dbc)], cwd=ROOT).returncode == 0
+    env = dict(os.environ, PYTHONPATH=str(ROOT), VTRACK_CACHE=str(_session_cache))
+    rx = subprocess.Popen([*netns, sys.executable, str(ROOT / "tests" / "can_receiver.py"), str(dbc), "udp_multicast",
+                           GROUP, "classic"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                          env=env)
+    assert rx.stdout.readline().strip() == "ready"
+    log = tmp_path / "live.asc"
+    tx = subprocess.Popen([*netns, *VTRACK, "can", "--source", "live", "--rig", "cantest", "--interface",
+                           "udp_multicast", "--channel", GROUP, "--rate", str(rate), "--log", str(log), "--json"],
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+    rec = tmp_path / "run.mcap"
+    run = subprocess.run([*netns, *VTRACK, "run", "--duration", "1.5", "--rig", "cantest", "--record", str(rec), "--json"],
+                         capture_output=True, text=True, cwd=ROOT, env=env, timeout=300)
+    assert run.returncode == 0, run.stderr
+    out, err = tx.communicate(timeout=120)
+    assert tx.returncode == 0, err
+    sent = json.loads(out)
+    got = json.loads(rx.communicate(timeout=60)[0].strip().splitlines()[-1])
+    assert sent["stream_gaps"] == 0 and sent["lost_frames"] == 0
+    assert sum(len(m["counter"]) for m in got["messages"].values()) == sent["frames"]
+    sensors = can_sensors()
+    with Recording(rec) as r:
+        _r, expected = sensor_samples(r, sensors, rate)
+    f0 = sent["first_frame"]
+    settle = 0 if f0 == 0 else 64  # joined late: its converter starts from rest
+    for s in sensors:
+        m = got["messages"][s.message]
+        c = np.array(m["counter"])
+        assert c[0] == f0 % 256 and np.all((np.diff(c) % 256) == 1), s.message
+        v = np.array(m["samples"])
+        assert len(v) >= 0.9 * 1.5 * rate - f0
+        e = expected[s.message][f0: f0 + len(v)]
+        assert np.all(np.abs(v - e)[settle:] <= 0.5 * np.array(s.scale) * (1 + 1e-6)), s.message

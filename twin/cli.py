@@ -505,19 +505,28 @@ def cmd_can(args: argparse.Namespace) -> int:
             print(json.dumps(rows))
         return EXIT_OK
     if not args.source:
-        raise BadInput("give --source F.mcap (a recording to emulate), --plan or --dbc F.dbc")
-    src = Path(args.source)
-    if not src.exists():
-        raise BadInput(f"{src}: no such recording")
+        raise BadInput("give --source F.mcap (a recording to emulate) or --source live, --plan or --dbc F.dbc")
     log = Path(args.log) if args.log else None
     if log is not None and log.suffix.lower() not in (".blf", ".asc"):
         raise BadInput(f"{log}: --log must end in .blf or .asc")
     from sensors.can_emulator import Faults
 
+    live = args.source == "live"
+    src = Path(args.source)
+    if not live and not src.exists():
+        raise BadInput(f"{src}: no such recording")
     try:
         faults = Faults.parse(args.fault or [], args.seed)
-        summary = run_emulation(src, args.interface, args.channel, args.fd, args.rate, args.bitrate, args.data_bitrate,
-                                log, realtime=not args.fast, faults=faults)
+        if live:
+            from sensors.can_live import run_live_emulation
+
+            rig = args.rig or load_config(args.config).rig_name
+            summary = run_live_emulation(rig, args.connect or [], args.interface, args.channel, args.fd, args.rate,
+                                         args.bitrate, args.data_bitrate, log, faults=faults, wait_s=args.wait,
+                                         idle_exit_s=args.idle_exit, realtime=not args.fast)
+        else:
+            summary = run_emulation(src, args.interface, args.channel, args.fd, args.rate, args.bitrate,
+                                    args.data_bitrate, log, realtime=not args.fast, faults=faults)
     except ValueError as exc:
         raise BadInput(str(exc)) from None
     summary.pop("plan")
@@ -648,7 +657,13 @@ def build_parser() -> argparse.ArgumentParser:
     cp.set_defaults(func=cmd_compare)
 
     cn = sub.add_parser("can", help="the instruments as CAN sensors on a python-can bus (DAQ testing)")
-    cn.add_argument("--source", default=None, metavar="F.mcap", help="recording to emulate")
+    cn.add_argument("--source", default=None, metavar="F.mcap|live",
+                    help="recording to emulate, or live: the instrument streams of a running `vtrack run`")
+    cn.add_argument("--rig", default=None, help="live: rig name in the keys (default: the config's rig_name)")
+    cn.add_argument("--config", default=None, help="live: rig TOML file or preset (for its rig_name)")
+    cn.add_argument("--connect", action="append", metavar="ENDPOINT", help="live: hub endpoint (default tcp/127.0.0.1:7447)")
+    cn.add_argument("--wait", type=float, default=30.0, help="live: seconds to wait for the run's first data (default 30)")
+    cn.add_argument("--idle-exit", type=float, default=2.0, help="live: stop when the streams are quiet this long, s")
     cn.add_argument("--interface", default="virtual", choices=["virtual", "udp_multicast", "socketcan"])
     cn.add_argument("--channel", default="vtrack", help="bus channel (udp_multicast: an IPv4 group, e.g. 239.74.163.2)")
     cn.add_argument("--fd", action="store_true", help="CAN FD frames (ten samples per frame)")
