@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -88,7 +88,12 @@ class RollingRun:
     """A prepared rolling run; iterate :meth:`blocks` to advance it."""
 
     def __init__(self, inputs: RollingInputs, use_cache: bool = True, energy: bool = False,
-                 duration_s: float = 0.0) -> None:
+                 duration_s: float = 0.0, track: ModalTrack | None = None,
+                 aoa_variation: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None) -> None:
+        """``track``: a reduced track to use instead of the configuration's own (a
+        re-analysed one, :mod:`solver_bridge.reanalysis`); ``aoa_variation``: extra
+        angle of attack (rad) as a function of the arc on the ring (m), for a ring that
+        is not a circle - the static start uses the nominal angle."""
         cond, sim, con = inputs.condition, inputs.simulation, inputs.contact
         if cond.speed_m_per_s <= 0.05:
             raise ParameterError("condition.speed_m_per_s", "a rolling simulation needs a speed above 0.05 m/s")
@@ -103,7 +108,9 @@ class RollingRun:
                 inputs.track.layout.circumference_m)
         model = assemble(inputs.track)
         self.model = model
-        self.track: ModalTrack = modal_track(model, sim.modal_fmax_hz, sim.rail_share_min, use_cache=use_cache)
+        self.track: ModalTrack = track if track is not None else modal_track(
+            model, sim.modal_fmax_hz, sim.rail_share_min, use_cache=use_cache)
+        self.aoa_variation = aoa_variation
         tr = self.track
         self.fs = sim.output_rate_hz
         self.sub = sim.steps_per_sample
@@ -317,6 +324,10 @@ class RollingRun:
             rough = np.stack([self.rough_profile_at(k, tsteps) for k in range(N_WHEELS)])
             r_prev = np.stack([self.rough_profile_at(k, np.array([self.t]))[0:1] for k in range(N_WHEELS)])
             r_dt = np.diff(np.concatenate([r_prev, rough[:, :nsteps]], axis=1), axis=1) / self.dt
+            psi = np.full((N_WHEELS, nsteps), self.psi)
+            if self.aoa_variation is not None:
+                for k in range(N_WHEELS):
+                    psi[k] += self.aoa_variation(np.mod(self.s0[k] + self.v * tsteps[:nsteps], tr.circumference_m))
             out_f = np.empty((N_WHEELS, n, 3))
             out_w = np.empty((N_WHEELS, n, 3))
             out_ab = np.empty((N_WHEELS, n, 3))
@@ -332,7 +343,7 @@ class RollingRun:
                 self.s_arc, self.knot_idx, self.knots, self.slot, self.gq_a, self.gq_b, self.gv_a, self.gv_b,
                 self.Ad, self.Bw0, self.Bw1, self.Bd, self.X, self.F, self.Wc, self.Wpt, self.Minv,
                 self.wa.K, self.wa.C, self.wa.W, self.dvec,
-                self.patch.c_hertz, self.law.f11, self.law.f22, self.law.mu, self.psi, self.patch.delta_m,
+                self.patch.c_hertz, self.law.f11, self.law.f22, self.law.mu, psi, self.patch.delta_m,
                 np.ascontiguousarray(rough[:, :nsteps]), np.ascontiguousarray(r_dt),
                 out_f, out_w, out_ab, out_wc, out_arc, out_rail, out_delta, self.energy,
             )

@@ -474,7 +474,7 @@ def advance(
     # wheels (stacked over k = 0, 1)
     s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
     Ad, Bw0, Bw1, Bd, X, F, Wc, Wpt, Minv_rows, Kz, Cz, Wfull, dvec,
-    c_h, f11, f22, mu, psi, d0ref, rough, rough_dt,
+    c_h, f11, f22, mu, psi, d0ref, rough, rough_dt,  # psi: (n_wheels, steps) AoA, rad
     # outputs
     out_f, out_wacc, out_abacc, out_wcacc, out_arc, out_rail, out_delta,
     energy,
@@ -563,7 +563,7 @@ def advance(
                         Hq[i, j] = hq + gqa
                         Hv[i, j] = hv + gva
                 Fk = F[k]
-                delta = solve_contact(Fk, dp, wp, Hq, Hv, rough[k, step], c_h, f11, f22, mu, psi, v, d0ref, work)
+                delta = solve_contact(Fk, dp, wp, Hq, Hv, rough[k, step], c_h, f11, f22, mu, psi[k, step], v, d0ref, work)
                 out_delta[k, o] = delta
                 for i in range(nx):
                     acc = Xp[k, i]
@@ -629,7 +629,7 @@ def advance(
             d_creep = 0.0
             for k in range(nw if energy[11] > 0.0 else 0):
                 slipx = energy[4 + k] - vrc[k, 0]
-                slipy = energy[6 + k] - vrc[k, 1] + v * psi
+                slipy = energy[6 + k] - vrc[k, 1] + v * psi[k, step]
                 d_creep -= F[k, 0] * slipx + F[k, 1] * slipy
                 pz = 0.0
                 for j in range(nd):
@@ -638,7 +638,7 @@ def advance(
                     for l in range(nd):
                         cz += Cz[j, l] * X[k, nd + l]
                     d_w += X[k, nd + j] * cz
-                p_in += pz + F[k, 2] * (v * slope[k] / knot_m + rough_dt[k, step]) - F[k, 1] * v * psi
+                p_in += pz + F[k, 2] * (v * slope[k] / knot_m + rough_dt[k, step]) - F[k, 1] * v * psi[k, step]
             rate_in = p_in
             rate_out = dtrack + d_w + d_creep
             if energy[8] != 0.0 and energy[11] > 0.0:  # trapezoid from the previous step

@@ -29,7 +29,7 @@ from solver_bridge.beam import rigid_offset
 from solver_bridge.modes import MODEL_VERSION, cache_dir, config_hash, craig_bampton_modes
 from solver_bridge.track_model import TrackModel
 
-_BASIS_VERSION = "modal-basis-1"
+_BASIS_VERSION = "modal-basis-2"  # 2: rows at the resilient DOFs for reanalysis
 
 
 @dataclass(frozen=True)
@@ -48,6 +48,10 @@ class ModalTrack:
     head_height_m: float  # rail head top above the centroid
     circumference_m: float
     n_modes_total: int  # modes below modal_fmax before the rail-share selection
+    # rows of the mass-normalised shapes at every DOF a pad or fastening touches, so a
+    # change of those parts can be re-analysed in modal space (solver_bridge.reanalysis)
+    resilient_dofs: NDArray[np.int64] | None = None
+    resilient_shapes: NDArray[np.float64] | None = None  # (len(resilient_dofs), n_modes)
 
     @property
     def n_modes(self) -> int:
@@ -120,7 +124,7 @@ def modal_track(model: TrackModel, fmax_hz: float, rail_share_min: float, use_ca
         try:
             with np.load(path) as z:
                 return ModalTrack(z["omega"], z["zeta"], z["rail_shapes"], arc, elems, start, length, head, C,
-                                  int(z["n_total"]))
+                                  int(z["n_total"]), z["res_dofs"], z["res_shapes"])
         except (OSError, KeyError, ValueError):
             pass
     lam, phi = craig_bampton_modes(model, fmax_hz, low_memory=True)
@@ -138,15 +142,24 @@ def modal_track(model: TrackModel, fmax_hz: float, rail_share_min: float, use_ca
     zeta = (c_diag + eta * k_steel / omega) / (2.0 * omega)
     n_rail = mesh.n_rail_nodes
     rail_shapes = np.ascontiguousarray(phi[: 6 * n_rail].reshape(n_rail, 6, -1))
+    res_dofs = resilient_dofs(model)
+    res_shapes = np.ascontiguousarray(phi[res_dofs])
     if use_cache:
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_name(path.stem + ".tmp.npz")
-            np.savez(tmp, omega=omega, zeta=zeta, rail_shapes=rail_shapes, n_total=n_total)
+            np.savez(tmp, omega=omega, zeta=zeta, rail_shapes=rail_shapes, n_total=n_total, res_dofs=res_dofs,
+                     res_shapes=res_shapes)
             tmp.replace(path)
         except OSError:
             pass
-    return ModalTrack(omega, zeta, rail_shapes, arc, elems, start, length, head, C, n_total)
+    return ModalTrack(omega, zeta, rail_shapes, arc, elems, start, length, head, C, n_total, res_dofs, res_shapes)
+
+
+def resilient_dofs(model: TrackModel) -> NDArray[np.int64]:
+    """Every DOF a pad or a fastening (clipped or not) connects, ascending."""
+    parts = ("pad", "fastening_clipped", "fastening_unclipped")
+    return np.unique(np.concatenate([model.K[p].tocoo().row for p in parts] + [model.C[p].tocoo().row for p in parts]))
 
 
 def modal_receptance(track: ModalTrack, shape_a: NDArray[np.float64], shape_b: NDArray[np.float64],

@@ -537,6 +537,93 @@ def cmd_can(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _effect_names(spec: str | None) -> list[str]:
+    from twin.gap.effects import LIBRARY
+
+    if spec is None or spec == "all":
+        return list(LIBRARY)
+    names = [n.strip() for n in spec.split(",") if n.strip()]
+    bad = [n for n in names if n not in LIBRARY]
+    if bad or not names:
+        raise BadInput(f"--effects: {bad[0] if bad else spec!r} is not in the library ({', '.join(LIBRARY)})")
+    return names
+
+
+def cmd_gap(args: argparse.Namespace) -> int:
+    from twin.gap.diagnosis import GapInputError, GapSession, diagnose
+    from twin.gap.record import RecordError, load_record
+    from twin.gap.report import write_report
+
+    cfg = load_config(args.config)
+    names = _effect_names(args.effects)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise BadInput(f"{out}: exists and is not a directory")
+    if args.workers < 1:
+        raise BadInput(f"--workers must be at least 1, got {args.workers}")
+    try:
+        rec = load_record(args.measured)
+    except RecordError as exc:
+        raise BadInput(str(exc)) from None
+    executor = None
+    if args.scheduler:
+        try:
+            from dask.distributed import Client
+        except ImportError:
+            raise BadInput("--scheduler needs Dask: pip install 'dask[distributed]'") from None
+        executor = Client(args.scheduler)
+    sess = GapSession(cfg, args.workers, executor)
+    try:
+        d = diagnose(rec, cfg, names, n_seeds=args.seeds, session=sess,
+                     progress=None if args.json else (lambda m: print(m, file=sys.stderr)))
+    except GapInputError as exc:
+        raise BadInput(str(exc)) from None
+    finally:
+        sess.close()
+    summary = write_report(d, out, str(args.measured), args.config or "default", names)
+    if args.json:
+        print(json.dumps({k: summary[k] for k in ("selected", "explained", "held_out_shrinkage", "where", "unexplained",
+                                                  "timing_s", "twin_runs")}, default=float))
+    else:
+        if d.selected:
+            for c in d.selected:
+                ps = ", ".join(f"{k} = {v:.4g} +- {c.uncertainty.get(k, float('nan')):.2g}" for k, v in c.params.items())
+                print(f"explained by {c.name} (BRIEF 5.{c.brief_item}): {ps}; held-out chi-square "
+                      f"{c.chi2_held_before:.0f} -> {c.chi2_held_after:.0f}")
+            if d.shrinkage_held is not None:
+                print(f"held-out gap shrinkage {100 * d.shrinkage_held:.0f} %")
+        else:
+            print("no candidate explains a significant gap")
+        for u in d.unexplained[:10]:
+            print(f"unexplained: {u}")
+        print(f"report: {out / 'index.html'} ({summary['timing_s']['total_s']:.0f} s, {summary['twin_runs']} twin runs)")
+    return EXIT_OK
+
+
+def cmd_gap_bench(args: argparse.Namespace) -> int:
+    from twin.gap.blind import confusion_table, run_blind_check
+
+    cfg = load_config(args.config)
+    if args.cases < 1:
+        raise BadInput(f"--cases must be at least 1, got {args.cases}")
+    if not 1.0 <= args.duration <= 60.0:
+        raise BadInput(f"--duration must be in [1, 60] s, got {args.duration:g}")
+    s = run_blind_check(cfg, args.cases, args.seed, args.duration, args.workers,
+                        progress=None if args.json else (lambda m: print(m, file=sys.stderr)))
+    if args.out:
+        Path(args.out).write_text(json.dumps(s, indent=1, default=str))
+    if args.json:
+        print(json.dumps({k: v for k, v in s.items() if k != "rows"}, default=str))
+    else:
+        print(confusion_table(s))
+        f = lambda x: "n/a" if x is None else f"{100 * x:.0f} %"  # noqa: E731
+        print(f"cases {s['cases']} (seed {s['seed']}, {s['duration_s']:g} s each): top-1 {f(s['top1_accuracy'])}, "
+              f"false attribution {f(s['false_attribution_rate'])}, median held-out shrinkage when right "
+              f"{f(s['median_heldout_shrinkage_when_right'])}, median parameter error "
+              f"{f(s['median_param_error_of_range'])} of the prior range; {s['wall_s']:.0f} s")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="vtrack", description="Digital twin of the TU Delft V-Track test rig.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -679,6 +766,27 @@ def build_parser() -> argparse.ArgumentParser:
     cn.add_argument("--seed", type=int, default=0, help="seed of the faults' random draws")
     cn.add_argument("--json", action="store_true")
     cn.set_defaults(func=cmd_can)
+
+    g = sub.add_parser("gap", help="diagnose the sim-to-real gap of a measured recording")
+    g.add_argument("measured", metavar="MEASURED.mcap")
+    g.add_argument("--config", default=None, help="rig TOML file or preset (its [condition] must be the recording's)")
+    g.add_argument("--effects", default="all", metavar="NAMES|all", help="comma-separated library effects (default all)")
+    g.add_argument("--out", required=True, metavar="DIR", help="report directory (index.html, PNG, gap.json)")
+    g.add_argument("--workers", type=int, default=2, help="local worker processes for the twin runs (default 2)")
+    g.add_argument("--seeds", type=int, default=3, help="roughness seeds of the twin's control band (default 3)")
+    g.add_argument("--scheduler", default=None, metavar="ADDR", help="run the twin runs on a Dask scheduler instead")
+    g.add_argument("--json", action="store_true")
+    g.set_defaults(func=cmd_gap)
+
+    gb = sub.add_parser("gap-bench", help="blind check of the gap diagnosis on withheld-effect data")
+    gb.add_argument("--cases", type=int, default=30)
+    gb.add_argument("--seed", type=int, default=1)
+    gb.add_argument("--duration", type=float, default=4.0, help="s of each case's measured recording (default 4)")
+    gb.add_argument("--config", default=None)
+    gb.add_argument("--workers", type=int, default=2)
+    gb.add_argument("--out", default=None, metavar="F.json", help="also write every case")
+    gb.add_argument("--json", action="store_true")
+    gb.set_defaults(func=cmd_gap_bench)
 
     rc = sub.add_parser("recover", help="rewrite a recording cut off by a crash as a finished MCAP file")
     rc.add_argument("file", metavar="F.mcap")

@@ -1,0 +1,101 @@
+"""Gap-diagnosis benchmark (issue 8): ``vtrack gap`` on a 10 s recording with the whole
+library, and the blind check ``vtrack gap-bench``.
+
+Run: ``.venv/bin/python bench/gap.py [--duration 10] [--cases 30] [--seed 1] [--bench-duration 4]``
+(``--cases 0`` skips the blind check). Makes a "measured" recording of ``--duration`` s
+with one effect on (sleeper bolts, stiffening 2; roughness seed 4242, its own DAQ noise),
+times the diagnosis command end to end on this machine's cores (a fresh process:
+worker start-up and the numba cache load included), then runs the blind check and
+writes its confusion matrix. Writes the "Gap diagnosis (issue 8)" section of BENCHMARKS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+VTRACK = [sys.executable, "-m", "twin.cli"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--cases", type=int, default=30)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--bench-duration", type=float, default=4.0)
+    args = ap.parse_args()
+    from bench.benchmarks_md import write_section
+    from twin.config import load_config
+    from twin.gap.blind import confusion_table, make_measured
+
+    cfg = load_config(None)
+    d = Path(tempfile.mkdtemp(prefix="vtrack-gap-bench-"))
+    rec = d / "measured.mcap"
+    make_measured(cfg, {"case": 0, "roughness_seed": 4242, "noise_seed": 4243, "effect": "sleeper_bolts",
+                        "params": {"stiffening": 2.0}}, args.duration, rec)
+    cmd = [*VTRACK, "gap", str(rec), "--effects", "all", "--out", str(d / "report"), "--json"]
+    t = time.perf_counter()
+    r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    wall = time.perf_counter() - t
+    if r.returncode != 0:
+        raise SystemExit(r.stderr)
+    g = json.loads(r.stdout)
+    sel = ", ".join(f"{c['name']} {json.dumps(c['params'])}" for c in g["selected"]) or "none"
+    shr = "n/a" if g["held_out_shrinkage"] is None else f"{100 * g['held_out_shrinkage']:.0f} %"
+    lines = [
+        "## Gap diagnosis (issue 8)",
+        "",
+        f"`.venv/bin/python bench/gap.py --duration {args.duration:g} --cases {args.cases} --seed {args.seed} "
+        f"--bench-duration {args.bench_duration:g}` on {platform.machine()}, {os.cpu_count()} cores "
+        f"({time.strftime('%Y-%m-%d')}).",
+        "",
+        f"- `vtrack gap` on a {args.duration:g} s recording, whole library (10 effects), 2 worker processes: "
+        f"**{wall:.0f} s** wall end to end "
+        f"(target 300 s); {g['twin_runs']} twin runs; phases {json.dumps({k: round(v, 1) for k, v in g['timing_s'].items()})}.",
+        f"  Planted: sleeper_bolts stiffening 2.0 -> selected: {sel}; held-out shrinkage {shr}.",
+    ]
+    if args.cases:
+        out = d / "blind.json"
+        cmd = [*VTRACK, "gap-bench", "--cases", str(args.cases), "--seed", str(args.seed), "--duration",
+               str(args.bench_duration), "--out", str(out), "--json"]
+        t = time.perf_counter()
+        r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+        if r.returncode != 0:
+            raise SystemExit(r.stderr)
+        s = json.loads(out.read_text())
+        f = lambda x: "n/a" if x is None else f"{100 * x:.0f} %"  # noqa: E731
+        lines += [
+            "",
+            f"Blind check `vtrack gap-bench --cases {args.cases} --seed {args.seed} --duration {args.bench_duration:g}` "
+            f"({time.perf_counter() - t:.0f} s): top-1 identification **{f(s['top1_accuracy'])}** (target >= 90 %), "
+            f"false attribution on none/outside cases **{f(s['false_attribution_rate'])}** (target <= 5 %), "
+            f"median held-out gap shrinkage when right **{f(s['median_heldout_shrinkage_when_right'])}** "
+            f"(target >= 70 %), median parameter error {f(s['median_param_error_of_range'])} of the prior range, "
+            f"missing-clip sleeper errors {s['missing_clip_sleeper_error']}.",
+            "",
+            confusion_table(s),
+            "",
+            "| case | truth | planted | predicted | fitted | held-out shrinkage |",
+            "|---|---|---|---|---|---|",
+        ]
+        for row in s["rows"]:
+            pl = ", ".join(f"{k} {v:.3g}" for k, v in row["params"].items())
+            ft = ", ".join(f"{k} {v:.3g}" for k, v in row["fitted"].items())
+            sh = "" if row["held_out_shrinkage"] is None else f"{100 * row['held_out_shrinkage']:.0f} %"
+            lines.append(f"| {row['case']} | {row['truth']} | {pl} | {row['predicted']} | {ft} | {sh} |")
+    text = "\n".join(lines) + "\n"
+    write_section("## Gap diagnosis (issue 8)", text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

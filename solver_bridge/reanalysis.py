@@ -1,0 +1,74 @@
+"""Modal reanalysis: the reduced track after a change of its pads or fastenings,
+without a new eigen-solution of the full model.
+
+A change of resilient parts (stiffer pads, a clip removed, a frequency-dependent
+railpad) touches only the DOFs those parts connect. In the kept modes' coordinates the
+changed system is ``K = diag(omega^2) + Phi_R^T dK Phi_R`` (mass unchanged, shapes mass-
+normalised), with ``Phi_R`` the basis rows at those DOFs (stored with the basis). Its
+eigenvectors ``V`` mix the old modes into the new ones: new shapes ``Phi V``. This is
+the Rayleigh-Ritz solution in the old basis - exact for changes the basis spans, and a
+stiff-side approximation otherwise (a local softening is captured as far as the kept
+modes up to ``modal_fmax_hz`` can bend). Damping follows the baseline's diagonal
+convention: ``diag(V^T (diag(2 zeta omega) + Phi_R^T dC Phi_R) V)``.
+
+Cost with ~1500 modes: one dense symmetric eigenproblem and one product of the rail
+shapes (about 2 s), against ~100 s for a new basis.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from solver_bridge.track_modal import ModalTrack
+
+
+def modal_part(track: ModalTrack, matrix: sp.spmatrix) -> NDArray[np.float64]:
+    """``Phi_R^T A Phi_R`` for a sparse matrix ``A`` over the full model's DOFs that is
+    non-zero only at the resilient DOFs (n_modes x n_modes)."""
+    if track.resilient_dofs is None or track.resilient_shapes is None:
+        raise ValueError("this modal basis has no resilient-DOF rows (an old cache entry?)")
+    R = track.resilient_dofs
+    coo = sp.coo_matrix(matrix)
+    if not np.isin(coo.row[coo.data != 0], R).all():
+        raise ValueError("the change touches DOFs outside the pads and fastenings")
+    A = sp.csr_matrix(matrix)[R][:, R]
+    P = track.resilient_shapes
+    return P.T @ (A @ P)
+
+
+def reanalyse(track: ModalTrack, dk_modal: NDArray[np.float64] | None = None,
+              dc_modal: NDArray[np.float64] | None = None) -> ModalTrack:
+    """The reduced track with modal stiffness and damping increments (n x n, symmetric)."""
+    n = track.n_modes
+    w = track.omega
+    k = np.diag(w**2)
+    if dk_modal is not None:
+        k = k + 0.5 * (dk_modal + dk_modal.T)
+    lam, V = sla.eigh(k, check_finite=False)
+    if lam[0] <= 0:
+        raise ValueError(f"the changed track is unstable (lowest eigenvalue {lam[0]:.3g})")
+    omega = np.sqrt(lam)
+    c = 2.0 * track.zeta * w
+    if dc_modal is not None:
+        cm = np.diag(c) + 0.5 * (dc_modal + dc_modal.T)
+        cdiag = np.einsum("ij,ik,kj->j", V, cm, V, optimize=True)
+    else:
+        cdiag = np.einsum("ij,i,ij->j", V, c, V)
+    zeta = np.maximum(cdiag, 0.0) / (2.0 * omega)
+    rs = track.rail_shapes
+    rail = np.ascontiguousarray((rs.reshape(-1, n) @ V).reshape(rs.shape))
+    res = None if track.resilient_shapes is None else np.ascontiguousarray(track.resilient_shapes @ V)
+    return dataclasses.replace(track, omega=omega, zeta=zeta, rail_shapes=rail, resilient_shapes=res)
+
+
+def frequency_scaled(part_modal: NDArray[np.float64], scale: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Increment of a part whose value is multiplied by ``scale[j]`` when evaluated at
+    mode j's own frequency (a frequency-dependent element in modal synthesis): the
+    symmetric ``(S A + A S) / 2`` with ``S = diag(scale - 1)``."""
+    s = np.asarray(scale, float) - 1.0
+    return 0.5 * (s[:, None] * part_modal + part_modal * s[None, :])

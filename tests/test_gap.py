@@ -1,0 +1,253 @@
+"""The gap diagnosis: each library effect changes the twin where its physics says (and
+only there), fitting recovers a planted parameter, and bad input is refused in one line."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from twin.config import load_config
+from twin.gap.effects import LIBRARY, OUTSIDE
+from twin.gap.features import BAND_CENTRES_HZ, N_SECTORS
+
+ROOT = Path(__file__).resolve().parents[1]
+VTRACK = [sys.executable, "-m", "twin.cli"]
+DUR = 1.0
+SEED = 3
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config(None)
+
+
+def _features(cfg, effects):
+    from twin.gap.diagnosis import features_of
+    from twin.gap.twin_run import twin_record
+
+    rec, _ = twin_record(cfg, effects, DUR, SEED, noise_seed=11)
+    return features_of(rec, cfg)
+
+
+@pytest.fixture(scope="module")
+def base(cfg, _session_cache):
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("VTRACK_CACHE", str(_session_cache))
+        return _features(cfg, {})
+
+
+def _delta(cfg, base, name, theta):
+    f = _features(cfg, {name: theta}).combine()
+    b = base.combine()
+    return {k: f[k] - b[k] for k in f}, base.channels, base.ring_channels
+
+
+def _rows(channels, pred):
+    return [i for i, c in enumerate(channels) if pred(c)]
+
+
+def _bands(lo, hi):
+    return (BAND_CENTRES_HZ >= lo) & (BAND_CENTRES_HZ <= hi)
+
+
+def test_library_covers_the_brief_items():
+    assert sorted(e.brief_item for e in LIBRARY.values()) == [1, 2, 3, 4, 5, 6, 7, 8, 9, 12]
+    assert not set(OUTSIDE) & set(LIBRARY)
+    for e in LIBRARY.values():
+        for p in e.parameters:
+            assert p.lo < p.hi
+        with pytest.raises(ValueError, match=e.name):
+            e.check({p.name: p.hi * 10 + 1 for p in e.parameters})
+
+
+@pytest.mark.parametrize("name, theta, changed, band", [
+    ("dynamometer_inertia", {"mass_kg": 6.0}, "/dynamometer/", (1500.0, 10000.0)),
+    ("axle_box_isolation", {"frequency_hz": 300.0}, "/axlebox/", (1000.0, 10000.0)),
+    ("rail_sensor_mount_resonance", {"frequency_hz": 5000.0}, "track/", (4000.0, 6300.0)),
+])
+def test_sensor_effects_change_their_own_channels_only(cfg, base, name, theta, changed, band):
+    d, chans, _ = _delta(cfg, base, name, theta)
+    on = _rows(chans, lambda c: changed in c)
+    off = _rows(chans, lambda c: changed not in c)
+    assert np.nanmax(np.abs(d["bands"][np.ix_(on, _bands(*band))])) > 6.0  # a large change in its band
+    assert np.nanmax(np.abs(d["bands"][off])) == 0.0  # the other channels are bit-identical
+    ring_off = _rows(base.ring_channels, lambda c: changed not in c)
+    if ring_off:
+        assert np.nanmax(np.abs(d["ring"][ring_off])) == 0.0
+
+
+def test_dynamometer_inertia_is_the_transmissibility_of_the_wheel_mass(cfg, base):
+    d, chans, _ = _delta(cfg, base, "dynamometer_inertia", {"mass_kg": 6.0})
+    dz = d["bands"][chans.index("wheel1/dynamometer/Z")]
+    assert np.all(np.abs(dz[_bands(100, 400)]) < 1.0)  # the quasi-static force is read as it is
+    assert np.nanmean(dz[_bands(3000, 10000)]) < -6.0  # low far above the axle mode (BRIEF 2)
+
+
+def test_sleeper_bolts_act_at_the_full_track_resonance(cfg, base):
+    d, chans, _ = _delta(cfg, base, "sleeper_bolts", {"stiffening": 4.0})
+    rz = d["bands"][chans.index("track/s075/rail/Z")]
+    fz = d["bands"][chans.index("wheel1/dynamometer/Z")]
+    assert np.nanmax(np.abs(rz[_bands(250, 800)])) > 2.0
+    assert np.nanmax(np.abs(fz[_bands(250, 800)])) > 1.0
+    assert np.nanmax(np.abs(fz[_bands(5000, 10000)])) < 1.0
+
+
+def test_out_of_round_ring_moves_the_lateral_force_along_the_ring(cfg, base):
+    d, chans, ring = _delta(cfg, base, "ring_out_of_round", {"amplitude_mrad": 4.0, "phase_rad": 0.0})
+    fy = d["ring"][ring.index("wheel1/dynamometer/Y")]
+    assert np.nanmax(fy) - np.nanmin(fy) > 50.0  # N: two cycles of AoA over the ring
+    dyn = _rows(chans, lambda c: "dynamometer/Z" in c)
+    assert np.nanmax(np.abs(d["bands"][np.ix_(dyn, _bands(500, 10000))])) < 1.0  # not a dynamic effect
+
+
+def test_wheel_damping_lowers_the_wheel_modes_only(cfg, base):
+    d, chans, _ = _delta(cfg, base, "wheel_damping", {"damping_ratio": 0.08})
+    fy = d["bands"][chans.index("wheel1/dynamometer/Y")]
+    assert np.nanmin(fy[_bands(2000, 2600)]) < -1.0  # the 0NC/1ND mode at 2337 Hz
+    assert np.nanmax(np.abs(fy[_bands(100, 800)])) < 0.5
+
+
+def test_missing_clip_is_local(cfg, base):
+    s = 50
+    assert s in cfg.track.layout.clipped_sleepers
+    d, _, _ = _delta(cfg, base, "missing_clip", {"sleeper": float(s)})
+    sl = np.nan_to_num(d["sleeper"].reshape(2, -1))
+    near = np.abs(sl[:, s - 2:s + 1]).max()
+    far = np.abs(np.delete(sl, np.r_[s - 4:s + 3], axis=1)).max()
+    assert near > 2.0 and far < 0.5 * near
+
+
+def test_guiding_block_mass_lowers_p2(cfg, base):
+    d, chans, _ = _delta(cfg, base, "guiding_block_mass", {"extra_mass_kg": 15.0})
+    fz = d["bands"][chans.index("wheel1/dynamometer/Z")]
+    assert np.nanmax(np.abs(fz[_bands(100, 400)])) > 2.0
+    assert np.nanmax(np.abs(fz[_bands(3000, 10000)])) < 1.0
+
+
+def test_railpad_frequency_dependence_acts_above_the_fastening_resonance(cfg, base):
+    d, chans, _ = _delta(cfg, base, "railpad_frequency_dependence", {"exponent": 0.15})
+    rz = d["bands"][chans.index("track/s075/rail/Z")]
+    fz = d["bands"][chans.index("wheel1/dynamometer/Z")]
+    assert max(np.nanmax(np.abs(rz[_bands(2000, 8000)])), np.nanmax(np.abs(fz[_bands(2000, 8000)]))) > 1.0
+    assert np.nanmax(np.abs(fz[_bands(100, 250)])) < 0.5
+
+
+def test_frequency_dependent_damping_damps_low_and_sharpens_high(cfg, base):
+    d, chans, _ = _delta(cfg, base, "frequency_dependent_damping", {"exponent": 1.0})
+    rz = d["bands"][chans.index("track/s075/rail/Z")]
+    assert np.nanmax(np.abs(rz)) > 1.0
+
+
+def test_roughness_level_raises_the_force_by_its_level(cfg, base):
+    d, chans, _ = _delta(cfg, base, "roughness_level", {"extra_db": 10.0})
+    fz = d["bands"][chans.index("wheel1/dynamometer/Z")]
+    assert 6.0 < np.nanmedian(fz[_bands(1000, 5000)]) < 12.0
+
+
+def _measured(cfg, tmp_path, effects, name="m.mcap", duration=2.0, seed=77):
+    from twin.gap.blind import make_measured
+
+    p = tmp_path / name
+    make_measured(cfg, {"case": 0, "roughness_seed": seed, "noise_seed": 9000, "effect": next(iter(effects), None),
+                        "params": next(iter(effects.values()), {})}, duration, p)
+    return p
+
+
+@pytest.mark.parametrize("name, theta, tol", [("dynamometer_inertia", {"mass_kg": 4.0}, 0.3),
+                                              ("guiding_block_mass", {"extra_mass_kg": 10.0}, 1.5)])
+def test_fitting_recovers_a_planted_parameter(cfg, tmp_path, name, theta, tol):
+    from twin.gap.diagnosis import diagnose
+    from twin.gap.record import load_record
+
+    rec = load_record(_measured(cfg, tmp_path, {name: theta}))
+    d = diagnose(rec, cfg, [name, "roughness_level"], n_seeds=2, workers=2)
+    assert d.selected and d.selected[0].name == name
+    (k, v), = theta.items()
+    assert abs(d.selected[0].params[k] - v) <= tol
+    assert d.shrinkage_held is not None and d.shrinkage_held > 0.5
+
+
+def test_gap_command_writes_a_report_and_refuses_bad_input(cfg, tmp_path):
+    from recordings.block_schema import decode, encode
+    from recordings.mcap_file import Recording, RecordingWriter, channel_metadata
+
+    good = _measured(cfg, tmp_path, {"axle_box_isolation": {"frequency_hz": 500.0}}, duration=1.5)
+    out = tmp_path / "rep"
+    r = subprocess.run([*VTRACK, "gap", str(good), "--effects", "axle_box_isolation,dynamometer_inertia", "--out",
+                        str(out), "--json", "--seeds", "2"], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert [c["name"] for c in s["selected"]] == ["axle_box_isolation"]
+    for f in ("index.html", "gap.json", "gap_before.png", "gap_after.png", "spectra.png", "ring.png"):
+        assert (out / f).stat().st_size > 0
+    g = json.loads((out / "gap.json").read_text())
+    assert len(g["gap_db_before"]) == len(g["channels"]) == 15
+
+    with Recording(good) as rec:
+        meta = rec.metadata
+        msgs = [(b.instrument, b) for b in rec.blocks()]
+
+    def rewrite(name, meta_run=None, drop=None, rate=None):
+        p = tmp_path / name
+        m = {"vtrack.run": dict(meta["vtrack.run"], **(meta_run or {}))}
+        with RecordingWriter(p, m) as w:
+            for inst, b in msgs:
+                if inst == drop:
+                    continue
+                if rate and inst == rate:
+                    b = decode(encode(b))
+                    b.rate_hz = b.rate_hz / 2
+                w.write(inst, encode(b), int(round(b.t0_s * 1e9)), channel_metadata(b))
+        return p
+
+    cond = json.loads(meta["vtrack.run"]["condition"])
+    cases = {
+        rewrite("nocond.mcap", {"condition": ""}): "no operating condition",
+        rewrite("other.mcap", {"condition": json.dumps(dict(cond, preload_n=5200.0))}): "preload_n = 5200",
+        rewrite("missing.mcap", drop="wheel2/axlebox"): "wheel2/axlebox",
+        rewrite("rates.mcap", rate="wheel1/axlebox"): "different sample rates",
+        tmp_path / "none.mcap": "no such recording",
+    }
+    for path, msg in cases.items():
+        r = subprocess.run([*VTRACK, "gap", str(path), "--out", str(tmp_path / "x")], capture_output=True, text=True,
+                           cwd=ROOT, timeout=120)
+        assert r.returncode == 2, (path, r.stderr)
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and msg in lines[0] and path.name in lines[0], lines
+    r = subprocess.run([*VTRACK, "gap", str(good), "--out", str(tmp_path / "y"), "--effects", "gremlins"],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 2 and "gremlins" in r.stderr
+
+
+@pytest.mark.slow
+def test_reanalysis_matches_a_rebuilt_basis(cfg):
+    """Pads twice as stiff: the re-analysed receptance against a new basis (about 150 s)."""
+    import dataclasses
+
+    from solver_bridge.reanalysis import modal_part, reanalyse
+    from solver_bridge.track_modal import modal_receptance, modal_track
+    from solver_bridge.track_model import assemble
+
+    tp = cfg.track
+    m0 = assemble(tp)
+    t0 = modal_track(m0, 12000.0, 0.02)
+    pad = tp.pad.spring
+    sp2 = dataclasses.replace(pad, **{f: 2 * getattr(pad, f) for f in ("k_x_n_per_m", "k_y_n_per_m", "k_z_n_per_m")})
+    m2 = assemble(dataclasses.replace(tp, pad=dataclasses.replace(tp.pad, spring=sp2)))
+    ra = reanalyse(t0, modal_part(t0, m2.K["pad"] - m0.K["pad"]))
+    t2 = modal_track(m2, 12000.0, 0.02)
+    f = np.geomspace(100, 8000, 400)
+    for tr_a, tr_b, lim in ((t0, t2, None), (ra, t2, 0.6)):
+        sa, sb = tr_a.head_shape(1.25)[2], tr_b.head_shape(1.25)[2]
+        da = 20 * np.log10(np.abs(modal_receptance(tr_a, sa, sa, f)))
+        db = 20 * np.log10(np.abs(modal_receptance(tr_b, sb, sb, f)))
+        rms = np.sqrt(np.mean((da - db)[(f > 300) & (f < 1000)] ** 2))
+        if lim is None:
+            assert rms > 5.0  # the change is large
+        else:
+            assert rms < lim

@@ -1,0 +1,564 @@
+"""The sim-to-real gap diagnosis: where the gap lies, which unmodelled effect explains
+it, and how far it shrinks on data not used for the fit.
+
+1. **Where.** The measured record is cut into segments (``features.SEGMENT_S``),
+   alternately given to a fit half (A) and a held-out half (B). The twin is run with
+   ``n_seeds`` roughness seeds (the measured roughness is unknown): their spread, with
+   the measured segments' own scatter, is the control band of every feature (band
+   level per channel, force per ring sector, high-frequency force per sleeper). A
+   feature's gap counts only where it leaves the band: ``|z| > Z_SIGNIFICANT``.
+2. **Which effect.** Each candidate's response (its change of every feature) is known
+   exactly for sensor effects and from solver runs at a few parameter values for
+   physics effects (same roughness seed as the baseline, so the change is free of
+   roughness scatter; linear interpolation between them). Its parameters are fitted to
+   half A (least squares in z) and it is scored on half B: the drop of chi-square,
+   less ``ln(N)`` per parameter (BIC). Greedy forward selection adds effects while one
+   still scores above ``MIN_SCORE``; no candidate above it: the gap is reported as
+   unexplained where it stays significant.
+3. **How far it shrinks.** The twin is re-run with the selected effects at their fitted
+   parameters, and the held-out gap before and after is compared per band and overall.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from twin.config import RigConfig
+from twin.gap.effects import LIBRARY, Effect, effect
+from twin.gap.features import BAND_CENTRES_HZ, N_SECTORS, SLEEPER_BANDS_HZ, SegmentFeatures, segment_features
+
+N_SLEEPER_BANDS = len(SLEEPER_BANDS_HZ)
+from twin.gap.record import Record, RecordError
+
+Z_SIGNIFICANT = 3.0
+MIN_SCORE = 20.0  # held-out chi-square drop (after the BIC penalty) for an effect to count
+MAX_EFFECTS = 3
+SURROGATE_S = 4.0  # length of the effect-response runs (s of simulated time)
+GRID = 41  # fit grid per continuous parameter
+FLOOR = {"bands": 0.3, "ring": 5.0, "sleeper": 0.7}  # model-form floor of each feature's band (dB, N, dB)
+# a physics effect's response is sampled at these fractions of its prior range
+KNOTS = (0.0, 0.5, 1.0)
+CONDITION_TOLERANCE = {"preload_n": (0.01, 10.0), "speed_m_per_s": (0.01, 0.01), "angle_of_attack_rad": (0.05, 1e-4),
+                       "braking_torque_nm": (0.02, 0.5), "friction_coefficient": (0.05, 0.01)}
+
+
+HUBER_Z = 5.0
+
+
+def loss(z: NDArray[np.float64], axis: int = -1) -> NDArray[np.float64]:
+    """Chi-square with Huber tails (|z| above HUBER_Z counts linearly): a feature whose
+    control band is under-estimated must not decide the ranking alone."""
+    a = np.abs(z)
+    return np.sum(np.where(a <= HUBER_Z, a * a, 2 * HUBER_Z * a - HUBER_Z**2), axis=axis)
+
+
+class GapInputError(ValueError):
+    """Input the diagnosis cannot use (one line)."""
+
+
+# --- feature vectors -----------------------------------------------------------------
+
+@dataclass
+class Layout:
+    """The flat feature vector's labels: (group, channel, bin)."""
+
+    channels: list[str]
+    ring_channels: list[str]
+    n_sleepers: int
+
+    @property
+    def sizes(self) -> dict[str, int]:
+        return {"bands": len(self.channels) * len(BAND_CENTRES_HZ), "ring": len(self.ring_channels) * N_SECTORS,
+                "sleeper": N_SLEEPER_BANDS * self.n_sleepers}
+
+    def flat(self, f: dict[str, NDArray[np.float64]]) -> NDArray[np.float64]:
+        return np.concatenate([np.ravel(f["bands"]), np.ravel(f["ring"]), np.ravel(f["sleeper"])])
+
+    def groups(self) -> NDArray[np.int64]:
+        s = self.sizes
+        return np.concatenate([np.full(s["bands"], 0), np.full(s["ring"], 1), np.full(s["sleeper"], 2)])
+
+    def unflat(self, v: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
+        s = self.sizes
+        a, b = s["bands"], s["bands"] + s["ring"]
+        return {"bands": v[:a].reshape(len(self.channels), -1), "ring": v[a:b].reshape(len(self.ring_channels), -1),
+                "sleeper": v[b:]}
+
+
+def _pooled_var(layout: Layout, var: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Seed variance from a few seeds is itself noisy: never below the median of its row."""
+    u = layout.unflat(var.copy())
+    for key in ("bands", "ring"):
+        m = u[key]
+        med = np.nanmedian(m, axis=1, keepdims=True)
+        u[key] = np.fmax(m, med)
+    sl = u["sleeper"].reshape(N_SLEEPER_BANDS, -1)
+    u["sleeper"] = np.fmax(sl, np.nanmedian(sl, axis=1, keepdims=True)).ravel()
+    return layout.flat(u)
+
+
+def features_of(rec: Record, cfg: RigConfig) -> SegmentFeatures:
+    """The record's segment features on the configuration's ring (sensor sleeper, spans)."""
+    lay = cfg.track.layout
+    spans = np.asarray(lay.spans_m(), float)
+    arc = float(np.sum(spans[: lay.sensor_sleeper - 1]))
+    try:
+        return segment_features(rec, lay.circumference_m, lay.n_sleepers, arc, float(spans[lay.sensor_sleeper - 1]))
+    except ValueError as exc:
+        raise GapInputError(str(exc)) from None
+
+
+# --- runs ----------------------------------------------------------------------------
+
+def _features_of_run(cfg: RigConfig, effects: dict[str, dict[str, float]], duration_s: float, seed: int,
+                     noise_seed: int | None = None) -> SegmentFeatures:
+    from twin.gap.twin_run import twin_record
+
+    rec, _ = twin_record(cfg, effects, duration_s, seed, noise_seed)
+    return features_of(rec, cfg)
+
+
+def local_executor(workers: int) -> Executor:
+    import multiprocessing as mp
+
+    # fork would copy the parent's numba/zenoh threads; spawn starts clean workers
+    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+
+
+class Runs:
+    """Twin runs in parallel on an executor (local processes by default, or a Dask
+    client's ``submit``), each run once per (effects, duration, seed)."""
+
+    def __init__(self, cfg: RigConfig, executor: Any) -> None:  # noqa: ANN401
+        self.cfg = cfg
+        self.ex = executor
+        self.futures: dict[str, Any] = {}
+        self.n_runs = 0
+
+    @staticmethod
+    def key(effects: dict[str, dict[str, float]], duration_s: float, seed: int) -> str:
+        return repr((sorted((k, sorted(v.items())) for k, v in effects.items()), round(duration_s, 6), seed))
+
+    def submit(self, effects: dict[str, dict[str, float]], duration_s: float, seed: int) -> str:
+        k = self.key(effects, duration_s, seed)
+        if k not in self.futures:
+            self.futures[k] = self.ex.submit(_features_of_run, self.cfg, effects, duration_s, seed)
+            self.n_runs += 1
+        return k
+
+    def result(self, k: str) -> SegmentFeatures:
+        return self.futures[k].result()
+
+
+class GapSession:
+    """Executor, twin runs and the in-process baseline, kept across diagnoses of the same
+    configuration (the blind check diagnoses many recordings of one condition)."""
+
+    def __init__(self, cfg: RigConfig, workers: int = 2, executor: Any = None) -> None:  # noqa: ANN401
+        self.cfg = cfg
+        self.own = executor is None
+        self.ex = executor or local_executor(workers)
+        self.runs = Runs(cfg, self.ex)
+        self.base: dict[float, Any] = {}
+
+    def close(self) -> None:
+        if self.own:
+            self.ex.shutdown(wait=False, cancel_futures=True)
+
+
+# --- effect responses ----------------------------------------------------------------
+
+@dataclass
+class Response:
+    """An effect's change of the flat feature vector as a function of its parameters."""
+
+    effect: Effect
+    grid: list[dict[str, float]]  # parameter points the fit searches
+    delta: NDArray[np.float64]  # (len(grid), n_features)
+    note: str = ""
+
+
+def _knots(e: Effect) -> list[float]:
+    p = e.parameters[0]
+    return [p.lo + f * (p.hi - p.lo) for f in KNOTS]
+
+
+def _off_value(e: Effect) -> float | None:
+    """The parameter value at which a physics effect does nothing (its response is 0 there)."""
+    return {"sleeper_bolts": 0.0, "frequency_dependent_damping": 0.0, "wheel_damping": 0.002,
+            "guiding_block_mass": 0.0, "railpad_frequency_dependence": 0.0, "roughness_level": 0.0}.get(e.name)
+
+
+def _interp_delta(x_knots: list[float], d_knots: list[NDArray[np.float64]], x: NDArray[np.float64]) -> NDArray[np.float64]:
+    xk = np.asarray(x_knots)
+    order = np.argsort(xk)
+    xk = xk[order]
+    dk = np.stack([d_knots[i] for i in order])
+    out = np.empty((x.size, dk.shape[1]))
+    for j, xv in enumerate(x):
+        i = int(np.clip(np.searchsorted(xk, xv) - 1, 0, len(xk) - 2))
+        t = (xv - xk[i]) / (xk[i + 1] - xk[i])
+        out[j] = dk[i] + t * (dk[i + 1] - dk[i])
+    return out
+
+
+# --- the diagnosis -------------------------------------------------------------------
+
+@dataclass
+class Candidate:
+    name: str
+    brief_item: int
+    params: dict[str, float]
+    uncertainty: dict[str, float]
+    chi2_fit_before: float
+    chi2_fit_after: float
+    chi2_held_before: float
+    chi2_held_after: float
+    penalty: float
+    score: float
+    note: str = ""
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass
+class Diagnosis:
+    layout: Layout
+    selected: list[Candidate]
+    ranking: list[Candidate]
+    z_before_held: NDArray[np.float64]
+    z_after_held: NDArray[np.float64] | None
+    gap_db_before: NDArray[np.float64]  # measured - twin, all segments (flat)
+    gap_db_after: NDArray[np.float64] | None
+    shrinkage_held: float | None
+    shrinkage_by_channel: dict[str, float]
+    unexplained: list[str]
+    where: list[str]
+    timing_s: dict[str, float]
+    n_runs: int
+    measured_features: NDArray[np.float64] = field(repr=False, default=None)  # type: ignore[assignment]
+    twin_features: NDArray[np.float64] = field(repr=False, default=None)  # type: ignore[assignment]
+    twin_after_features: NDArray[np.float64] | None = field(repr=False, default=None)
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "selected": [c.as_dict() for c in self.selected],
+            "ranking": [c.as_dict() for c in self.ranking],
+            "explained": bool(self.selected),
+            "held_out_shrinkage": self.shrinkage_held,
+            "held_out_shrinkage_by_channel": self.shrinkage_by_channel,
+            "significant_cells_held_out_before": int(np.sum(np.abs(self.z_before_held) > Z_SIGNIFICANT)),
+            "significant_cells_held_out_after": None if self.z_after_held is None
+            else int(np.sum(np.abs(self.z_after_held) > Z_SIGNIFICANT)),
+            "where": self.where,
+            "unexplained": self.unexplained,
+            "timing_s": self.timing_s,
+            "twin_runs": self.n_runs,
+        }
+
+
+def check_condition(rec: Record, cfg: RigConfig, path: str = "measured recording") -> None:
+    """The measured operating condition must be the configuration's (within tolerance)."""
+    if not rec.condition:
+        raise GapInputError(f"{path}: no operating condition; give it on import (--preload ...) or in the map")
+    cc = dataclasses.asdict(cfg.condition)
+    for k, (rel, ab) in CONDITION_TOLERANCE.items():
+        if k not in rec.condition:
+            raise GapInputError(f"{path}: operating condition lacks {k}")
+        try:
+            m = float(rec.condition[k])
+        except (TypeError, ValueError):
+            raise GapInputError(f"{path}: operating condition {k} = {rec.condition[k]!r} is not a number") from None
+        if abs(m - cc[k]) > max(rel * abs(cc[k]), ab):
+            raise GapInputError(f"{path}: condition.{k} = {m:g} differs from the config's {cc[k]:g} "
+                                "(simulate the measured condition: --config with that [condition])")
+    if abs(rec.fs_hz - cfg.daq.sample_rate_hz) > 1e-6:
+        raise GapInputError(f"{path}: sampled at {rec.fs_hz:g} Hz, the twin's DAQ at {cfg.daq.sample_rate_hz:g} Hz "
+                            "(refused, not resampled: set [daq] sample_rate_hz to the recording's rate)")
+
+
+def _halves(n_seg: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    idx = np.arange(n_seg)
+    return idx[idx % 2 == 0], idx[idx % 2 == 1]
+
+
+def _describe_cells(layout: Layout, mask: NDArray[np.bool_], z: NDArray[np.float64]) -> list[str]:
+    """Significant cells in words: channel and band range, ring sectors, sleepers."""
+    u = layout.unflat(mask.astype(float))
+    zz = layout.unflat(z)
+    out = []
+    for i, ch in enumerate(layout.channels):
+        row = u["bands"][i] > 0
+        j = 0
+        while j < row.size:
+            if row[j]:
+                k = j
+                while k + 1 < row.size and row[k + 1]:
+                    k += 1
+                sign = "above" if np.mean(zz["bands"][i, j:k + 1]) > 0 else "below"
+                out.append(f"{ch} {BAND_CENTRES_HZ[j]:.0f}-{BAND_CENTRES_HZ[k]:.0f} Hz: measured {sign} the twin")
+                j = k + 1
+            else:
+                j += 1
+    for i, ch in enumerate(layout.ring_channels):
+        sec = np.flatnonzero(u["ring"][i] > 0)
+        if sec.size:
+            out.append(f"{ch} mean force along the ring, sectors {', '.join(str(s + 1) for s in sec)} of {N_SECTORS}")
+    for j, (lo, hi) in enumerate(SLEEPER_BANDS_HZ):
+        sl = np.flatnonzero(u["sleeper"][j * layout.n_sleepers:(j + 1) * layout.n_sleepers] > 0)
+        if sl.size:
+            out.append(f"vertical force {lo / 1e3:g}-{hi / 1e3:g} kHz at sleepers {', '.join(str(s + 1) for s in sl[:12])}"
+                       + (" ..." if sl.size > 12 else ""))
+    return out
+
+
+def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | None = None, n_seeds: int = 3,
+             workers: int = 2, executor: Any = None, progress: Callable[[str], None] | None = None,  # noqa: ANN401
+             verify: bool = True, session: GapSession | None = None) -> Diagnosis:
+    """Diagnose ``measured`` against the twin of ``cfg`` with the named library effects."""
+    from twin.gap.twin_run import instrument_record, run_physics
+    from twin.gap.effects import apply_effects
+
+    t_all = time.perf_counter()
+    say = progress or (lambda _m: None)
+    names = list(effect_names) if effect_names is not None else list(LIBRARY)
+    for n in names:
+        if n not in LIBRARY:
+            raise GapInputError(f"--effects: {n!r} is not in the library ({', '.join(LIBRARY)})")
+    check_condition(measured, cfg)
+    circ, n_sl = cfg.track.layout.circumference_m, cfg.track.layout.n_sleepers
+    meas = features_of(measured, cfg)
+    D = measured.duration_s
+    Ds = min(D, SURROGATE_S)
+    sess = session or GapSession(cfg, workers, executor)
+    runs = sess.runs
+    n_runs0 = runs.n_runs
+    timing: dict[str, float] = {}
+    try:
+        # baseline seeds (seed 0 in this process: its physics feeds the sensor effects)
+        t0 = time.perf_counter()
+        keys = [runs.submit({}, D, s) for s in range(1, n_seeds)]
+        base_in = cfg.rolling_inputs()
+        base_in = dataclasses.replace(base_in, roughness=dataclasses.replace(base_in.roughness, seed=0))
+        ch0 = apply_effects(base_in, {})
+        # physics effect responses: submitted now, so the pool works while this process does seed 0
+        phys_keys: dict[str, list[tuple[dict[str, float], str]]] = {}
+        for n in names:
+            e = LIBRARY[n]
+            if e.kind != "physics" or n == "missing_clip":
+                continue
+            if n == "ring_out_of_round":
+                hi = e.parameters[0].hi
+                pts = [{"amplitude_mrad": hi, "phase_rad": 0.0}, {"amplitude_mrad": hi, "phase_rad": math.pi / 4}]
+            else:
+                pts = [{e.parameters[0].name: v} for v in _knots(e)]
+            phys_keys[n] = [(p, runs.submit({n: p}, Ds, 0)) for p in pts]
+        if D not in sess.base:
+            phys0 = run_physics(cfg, ch0, D)
+            rec0 = instrument_record(cfg, ch0, phys0, 1000)
+            sess.base[D] = (phys0, features_of(rec0, cfg))
+        phys0, f0_seg = sess.base[D]
+        base_feats = [f0_seg] + [runs.result(k) for k in keys]
+        timing["baseline_s"] = time.perf_counter() - t0
+        say(f"baseline: {n_seeds} seeds x {D:.1f} s")
+        layout = Layout(meas.channels, meas.ring_channels, n_sl)
+        if base_feats[0].channels != meas.channels:
+            missing = sorted(set(base_feats[0].channels) - set(meas.channels))
+            raise GapInputError(f"measured recording: channels missing: {', '.join(missing) or '?'}")
+        F = np.stack([layout.flat(b.combine()) for b in base_feats])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a feature no seed reached is NaN, and stays out
+            mu = np.nanmean(F, axis=0)
+            var_seed = _pooled_var(layout, np.nanvar(F, axis=0, ddof=1)) * (1 + 1 / n_seeds)
+        grp = layout.groups()
+        floor = np.array([FLOOR["bands"], FLOOR["ring"], FLOOR["sleeper"]])[grp]
+        A, B = _halves(meas.n_segments)
+
+        def half(idx):  # noqa: ANN001, ANN202
+            f = layout.flat(meas.combine(idx))
+            sp = meas.segment_spread(idx)
+            v = np.concatenate([np.ravel(sp["bands"]) ** 2, np.ravel(sp["ring"]) ** 2, np.zeros(N_SLEEPER_BANDS * n_sl)])
+            sig = np.sqrt(var_seed + np.nan_to_num(v) + floor**2)
+            return f, sig
+
+        yA, sA = half(A)
+        yB, sB = half(B)
+        gA, gB = yA - mu, yB - mu
+        okA, okB = np.isfinite(gA) & np.isfinite(sA), np.isfinite(gB) & np.isfinite(sB)
+        zA = np.where(okA, gA / sA, 0.0)
+        zB = np.where(okB, gB / sB, 0.0)
+        y_all = layout.flat(meas.combine())
+        base0 = layout.flat(f0_seg.combine())
+        base0_s = layout.flat(_prefix(f0_seg, Ds))
+
+        # responses ---------------------------------------------------------------------
+        t1 = time.perf_counter()
+        responses: dict[str, Response] = {}
+        for n in names:
+            e = LIBRARY[n]
+            if e.kind == "sensor":
+                p = e.parameters[0]
+                vals = np.linspace(p.lo, p.hi, 16)
+                d = []
+                for v in vals:
+                    chv = apply_effects(base_in, {n: {p.name: float(v)}})
+                    r = instrument_record(cfg, chv, phys0, 1000)
+                    d.append(layout.flat(features_of(r, cfg).combine()) - base0)
+                xs = np.linspace(p.lo, p.hi, GRID)
+                responses[n] = Response(e, [{p.name: float(x)} for x in xs], _interp_delta(list(vals), d, xs))
+        for n, pk in phys_keys.items():
+            e = LIBRARY[n]
+            deltas = [layout.flat(runs.result(k).combine()) - base0_s for _p, k in pk]
+            if n == "ring_out_of_round":
+                amp_p, ph_p = e.parameters
+                hi = amp_p.hi
+                grid, dl = [], []
+                for a in np.linspace(amp_p.lo, amp_p.hi, 13):
+                    for ph in np.linspace(0, math.pi, 24, endpoint=False):
+                        c, s = math.cos(2 * ph), math.sin(2 * ph)
+                        grid.append({"amplitude_mrad": float(a), "phase_rad": float(ph)})
+                        dl.append(a / hi * (c * deltas[0] + s * deltas[1]))
+                responses[n] = Response(e, grid, np.stack(dl), "linear in the AoA variation's cos/sin parts")
+            else:
+                p = e.parameters[0]
+                xk = [_off_value(e)] + _knots(e)
+                dk = [np.zeros_like(deltas[0])] + deltas
+                xs = np.linspace(p.lo, p.hi, GRID)
+                responses[n] = Response(e, [{p.name: float(x)} for x in xs], _interp_delta(xk, dk, xs))
+        if "missing_clip" in names:
+            responses["missing_clip"] = _missing_clip_response(layout, zA, cfg, runs, Ds, base0_s)
+        timing["responses_s"] = time.perf_counter() - t1
+        say(f"responses: {len(responses)} effects")
+
+        # selection -------------------------------------------------------------------
+        t2 = time.perf_counter()
+        nB = int(np.sum(okB))
+        selected: list[Candidate] = []
+        chosen_delta = np.zeros_like(mu)
+        ranking: list[Candidate] = []
+        for _round in range(MAX_EFFECTS):
+            cands = []
+            for n, resp in responses.items():
+                if any(c.name == n for c in selected):
+                    continue
+                cands.append(_fit(resp, gA - chosen_delta, sA, okA, gB - chosen_delta, sB, okB, nB))
+            cands.sort(key=lambda c: -c.score)
+            if not ranking:
+                ranking = cands
+            if not cands or cands[0].score < MIN_SCORE:
+                break
+            best = cands[0]
+            selected.append(best)
+            resp = responses[best.name]
+            gi = next(i for i, g in enumerate(resp.grid) if g == best.params)
+            chosen_delta = chosen_delta + np.nan_to_num(resp.delta[gi])
+        timing["selection_s"] = time.perf_counter() - t2
+
+        # verification: the twin re-run with the selected effects -----------------------
+        t3 = time.perf_counter()
+        z_after = gap_after = twin_after = None
+        shrink = None
+        by_ch: dict[str, float] = {}
+        sig_mask = okB & (np.abs(zB) > Z_SIGNIFICANT)
+        if selected and verify:
+            eff = {c.name: c.params for c in selected}
+            chv = apply_effects(base_in, eff)
+            if chv.physics_changed or chv.inputs != base_in:
+                physv = run_physics(cfg, chv, D)
+            else:
+                physv = phys0
+            recv = instrument_record(cfg, chv, physv, 1000)
+            fv = layout.flat(features_of(recv, cfg).combine())
+            twin_after = mu + (fv - base0)
+            z_after = np.where(okB, (yB - twin_after) / sB, 0.0)
+            gap_after = y_all - twin_after
+        elif selected:
+            twin_after = mu + chosen_delta
+            z_after = np.where(okB, (yB - twin_after) / sB, 0.0)
+            gap_after = y_all - twin_after
+        if sig_mask.any():
+            zb2 = np.sum(zB[sig_mask] ** 2)
+            za = zB if z_after is None else z_after
+            shrink = float(1.0 - np.sum(za[sig_mask] ** 2) / zb2)
+            u_sig = layout.unflat(sig_mask.astype(float))
+            u_b = layout.unflat(zB**2)
+            u_a = layout.unflat(za**2)
+            for i, chn in enumerate(layout.channels):
+                m = u_sig["bands"][i] > 0
+                if m.any():
+                    by_ch[chn] = float(1.0 - u_a["bands"][i][m].sum() / u_b["bands"][i][m].sum())
+        timing["verify_s"] = time.perf_counter() - t3
+        za = zB if z_after is None else z_after
+        unexplained = _describe_cells(layout, okB & (np.abs(za) > Z_SIGNIFICANT), za)
+        where = _describe_cells(layout, sig_mask, zB)
+        timing["total_s"] = time.perf_counter() - t_all
+        return Diagnosis(layout, selected, ranking, zB, z_after, y_all - mu, gap_after, shrink, by_ch, unexplained,
+                         where, timing, runs.n_runs - n_runs0 + 1 + (1 if selected and verify else 0), y_all, mu,
+                         twin_after)
+    finally:
+        if session is None:
+            sess.close()
+
+
+def _prefix(f: SegmentFeatures, duration_s: float) -> dict[str, NDArray[np.float64]]:
+    """Features of the first ``duration_s`` of a run (a shorter run with the same seed)."""
+    from twin.gap.features import SEGMENT_S
+
+    n = int(round(duration_s / SEGMENT_S))
+    return f.combine(np.arange(min(n, f.n_segments)))
+
+
+def _fit(resp: Response, gA, sA, okA, gB, sB, okB, nB: int) -> Candidate:  # noqa: ANN001
+    """Least squares over the response grid on half A; chi-square drop on half B."""
+    dA = np.where(okA, np.nan_to_num(resp.delta), 0.0)
+    rA = np.where(okA, gA, 0.0)[None, :] - dA
+    chiA = loss(rA / np.where(okA, sA, 1.0), axis=1)
+    i = int(np.argmin(chiA))
+    chiA0 = float(loss(np.where(okA, gA, 0.0) / np.where(okA, sA, 1.0)))
+    zB0 = np.where(okB, gB / np.where(okB, sB, 1.0), 0.0)
+    zB1 = np.where(okB, (gB - np.nan_to_num(resp.delta[i])) / np.where(okB, sB, 1.0), 0.0)
+    chiB0, chiB1 = float(loss(zB0)), float(loss(zB1))
+    k = len(resp.effect.parameters) + (1 if resp.effect.name == "missing_clip" else 0)
+    pen = k * math.log(max(nB, 2))
+    # uncertainty: the grid points within chi-square + (reduced chi-square) of the best
+    dof = max(int(np.sum(okA)) - k, 1)
+    tol = max(chiA[i] / dof, 1.0)
+    inside = chiA <= chiA[i] + tol
+    unc = {}
+    for p in resp.effect.parameters:
+        vals = np.array([g[p.name] for g, ok in zip(resp.grid, inside) if ok])
+        unc[p.name] = float(0.5 * (vals.max() - vals.min())) if vals.size else float("nan")
+    return Candidate(resp.effect.name, resp.effect.brief_item, dict(resp.grid[i]), unc, chiA0, float(chiA[i]),
+                     chiB0, chiB1, pen, chiB0 - chiB1 - pen, resp.note)
+
+
+def _missing_clip_response(layout: Layout, zA, cfg: RigConfig, runs: Runs, Ds: float,  # noqa: ANN001
+                           base0_s) -> Response:  # noqa: ANN001
+    """Localise first (the sleepers whose high-frequency force leaves the band in the
+    fit half), then run the clip removed at the two best clipped candidates."""
+    e = LIBRARY["missing_clip"]
+    u = layout.unflat(np.abs(zA))
+    zs = np.nan_to_num(u["sleeper"]).reshape(N_SLEEPER_BANDS, -1).sum(axis=0)
+    n = zs.size
+    local = zs + 0.5 * (np.roll(zs, 1) + np.roll(zs, -1))
+    clipped = np.array(cfg.track.layout.clipped_sleepers) - 1
+    # a clipped sleeper's score: the strongest local gap within one sleeper of it
+    score = np.array([max(local[(c + d) % n] for d in (-1, 0, 1)) for c in clipped])
+    cand = [int(clipped[i]) + 1 for i in np.argsort(-score)[:2]]
+    keys = [(s, runs.submit({"missing_clip": {"sleeper": float(s)}}, Ds, 0)) for s in cand]
+    grid, dl = [], []
+    for s, k in keys:
+        grid.append({"sleeper": float(s)})
+        dl.append(layout.flat(runs.result(k).combine()) - base0_s)
+    return Response(e, grid, np.stack(dl), f"candidates from the local gap: sleepers {', '.join(map(str, cand))}")

@@ -1,0 +1,180 @@
+"""What the gap is measured on: band levels per channel, forces along the ring, and the
+high-frequency contact force sleeper by sleeper - per short segment of a run, so any
+subset of segments (the fit half, the held-out half) gives its own estimate.
+
+- ``bands``: 1/3-octave band levels (dB re 1 unit^2) of every channel, 100 Hz-10 kHz
+  (Welch, Hann, 2048 samples), per segment.
+- ``ring``: mean dynamometer force (N) in 16 equal sectors of the ring, by the wheel's
+  arc: where a quasi-static cause (an out-of-round ring) shows.
+  The rail sensor's band levels come from its pass-by windows only (one span centred on
+  its sleeper, as the rig analyses it; a pass-by belongs to the segment holding its
+  centre): between pass-bys the rail at the sensor hardly moves, and whole-segment
+  levels would only measure how close the wheels happened to be.
+- ``sleeper``: level (dB re 1 N^2) of the vertical dynamometer force in two bands
+  (1.6-3.2 and 3.2-6 kHz) while a wheel is within half a span of each sleeper, both
+  wheels pooled: where a local cause (a missing clip) shows.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import signal
+
+from twin.gap.record import Record
+
+SEGMENT_S = 0.25
+EDGE_S = 0.05  # the band-pass's edges (and the run's first instants) stay out of the ring and sleeper sums
+N_SECTORS = 16
+SLEEPER_BANDS_HZ = ((1600.0, 3200.0), (3200.0, 6000.0))
+BAND_CENTRES_HZ = np.array([10 ** (k / 10) for k in range(20, 41)])  # 100 Hz .. 10 kHz
+BAND_EDGES_HZ = np.column_stack([BAND_CENTRES_HZ * 2 ** (-1 / 6), BAND_CENTRES_HZ * 2 ** (1 / 6)])
+NPERSEG = 2048
+
+
+@dataclass
+class SegmentFeatures:
+    """Per segment: band levels (seg, ch, band), ring sums and counts (seg, ch, sector),
+    sleeper power sums and counts (seg, sleeper)."""
+
+    channels: list[str]
+    ring_channels: list[str]
+    bands: NDArray[np.float64]
+    ring_sum: NDArray[np.float64]
+    ring_n: NDArray[np.float64]
+    sleeper_sum: NDArray[np.float64]
+    sleeper_n: NDArray[np.float64]
+
+    @property
+    def n_segments(self) -> int:
+        return self.bands.shape[0]
+
+    def combine(self, idx: NDArray[np.int64] | slice | None = None) -> dict[str, NDArray[np.float64]]:
+        """Feature values over a set of segments: mean band level, sector mean force,
+        sleeper level (NaN where the set never passed the sleeper)."""
+        idx = slice(None) if idx is None else idx
+        with np.errstate(invalid="ignore", divide="ignore"):
+            bb = self.bands[idx]
+            n_ok = np.sum(np.isfinite(bb), axis=0)
+            b = np.where(n_ok > 0, np.nansum(bb, axis=0) / np.maximum(n_ok, 1), np.nan)
+            ring = self.ring_sum[idx].sum(axis=0) / self.ring_n[idx].sum(axis=0)
+            sl = 10 * np.log10(self.sleeper_sum[idx].sum(axis=0) / self.sleeper_n[idx].sum(axis=0))
+        return {"bands": b, "ring": ring, "sleeper": np.where(np.isfinite(sl), sl, np.nan)}
+
+    def segment_spread(self, idx: NDArray[np.int64]) -> dict[str, NDArray[np.float64]]:
+        """Standard error of the combined feature over the segments (segment-to-segment scatter)."""
+        with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows (no pass-by) are expected
+            bb = self.bands[idx]
+            nb = np.sum(np.isfinite(bb), axis=0)
+            sd = np.sqrt(np.nansum((bb - np.nanmean(bb, axis=0)) ** 2, axis=0) / np.maximum(nb - 1, 1))
+            # a channel seen in one segment only (a rail pass-by) takes its channel's median spread
+            sd = np.where(nb > 1, sd, np.nanmedian(np.where(nb > 1, sd, np.nan), axis=1, keepdims=True))
+            b = sd / np.sqrt(np.maximum(nb, 1))
+            per = self.ring_sum[idx] / self.ring_n[idx]
+            cnt = np.sum(np.isfinite(per), axis=0)
+            sd = np.nanstd(per, axis=0, ddof=1) if len(idx) > 1 else np.full(per.shape[1:], np.nan)
+            # a sector seen in one segment only has no spread of its own: the channel's median
+            sd = np.where(cnt > 1, sd, np.nanmedian(np.where(cnt > 1, sd, np.nan), axis=1, keepdims=True))
+            ring = sd / np.sqrt(np.maximum(cnt, 1))
+        return {"bands": b, "ring": ring}
+
+
+def channel_order(rec: Record) -> list[str]:
+    return sorted(rec.channels)
+
+
+def band_levels(x: NDArray[np.float64], fs: float) -> NDArray[np.float64]:
+    """(..., n) -> (..., n_bands) 1/3-octave band levels, dB re 1 unit^2."""
+    f, p = signal.welch(x, fs, nperseg=min(NPERSEG, x.shape[-1]), axis=-1)
+    df = f[1] - f[0]
+    out = np.empty(x.shape[:-1] + (len(BAND_CENTRES_HZ),))
+    for i, (lo, hi) in enumerate(BAND_EDGES_HZ):
+        sel = (f >= lo) & (f < hi)
+        out[..., i] = 10 * np.log10(np.sum(p[..., sel], axis=-1) * df + 1e-30)
+    return out
+
+
+def segment_features(rec: Record, circumference_m: float, n_sleepers: int, sensor_arc_m: float | None = None,
+                     span_m: float = 0.125) -> SegmentFeatures:
+    chans = channel_order(rec)
+    ring_ch = [c for c in chans if "/dynamometer/" in c]
+    fs = rec.fs_hz
+    L = int(round(SEGMENT_S * fs))
+    nseg = rec.n // L
+    if nseg < 4:
+        raise ValueError(f"recording of {rec.duration_s:.2f} s is too short for the diagnosis (needs at least "
+                         f"{4 * SEGMENT_S:g} s)")
+    X = np.stack([rec.channels[c][: nseg * L] for c in chans]).reshape(len(chans), nseg, L).transpose(1, 0, 2)
+    bands = band_levels(X, fs)
+    rail = [i for i, c in enumerate(chans) if c.startswith("track/")]
+    if rail:
+        _passby_bands(rec, chans, rail, bands, L, circumference_m, sensor_arc_m, span_m)
+    ring_sum = np.zeros((nseg, len(ring_ch), N_SECTORS))
+    ring_n = np.zeros((nseg, len(ring_ch), N_SECTORS))
+    nb = len(SLEEPER_BANDS_HZ)
+    sos = [signal.butter(4, b, btype="bandpass", fs=fs, output="sos") for b in SLEEPER_BANDS_HZ]
+    sl_sum = np.zeros((nseg, nb * n_sleepers))
+    sl_n = np.zeros((nseg, nb * n_sleepers))
+    seg_of = np.repeat(np.arange(nseg), L)
+    w_edge = np.ones(nseg * L)
+    e = int(round(EDGE_S * fs))
+    w_edge[:e] = 0.0
+    w_edge[-e:] = 0.0
+    for k in (1, 2):
+        arc = np.mod(rec.arc_m[k][: nseg * L], circumference_m)
+        sec = np.minimum((arc / circumference_m * N_SECTORS).astype(np.int64), N_SECTORS - 1)
+        flat = seg_of * N_SECTORS + sec
+        cnt = np.bincount(flat, w_edge, nseg * N_SECTORS).reshape(nseg, N_SECTORS)
+        for i, c in enumerate(ring_ch):  # a wheel's sectors count for its own channels only
+            if c.startswith(f"wheel{k}/"):
+                ring_sum[:, i] = np.bincount(flat, w_edge * rec.channels[c][: nseg * L],
+                                             nseg * N_SECTORS).reshape(nseg, N_SECTORS)
+                ring_n[:, i] = cnt
+        z = rec.channels[f"wheel{k}/dynamometer/Z"]
+        s = np.clip(rec.sleeper[k][: nseg * L], 1, n_sleepers) - 1
+        for j, so in enumerate(sos):
+            hp = signal.sosfiltfilt(so, z - z.mean())[: nseg * L]
+            flat = seg_of * (nb * n_sleepers) + j * n_sleepers + s
+            sl_sum += np.bincount(flat, w_edge * hp**2, nseg * nb * n_sleepers).reshape(nseg, -1)
+            sl_n += np.bincount(flat, w_edge, nseg * nb * n_sleepers).reshape(nseg, -1)
+    return SegmentFeatures(chans, ring_ch, bands, ring_sum, ring_n, sl_sum, sl_n)
+
+
+def _passby_bands(rec: Record, chans: list[str], rail: list[int], bands: NDArray[np.float64], L: int,
+                  circumference_m: float, sensor_arc_m: float | None, span_m: float) -> None:
+    """Replace the rail channels' segment band levels by their pass-by band levels (mean
+    over the pass-bys centred in each segment; NaN where a segment has none)."""
+    from sensors.instruments import passby_windows
+
+    if sensor_arc_m is None:
+        sensor_arc_m = 0.0
+    nseg = bands.shape[0]
+    acc = np.zeros((nseg, len(rail), bands.shape[2]))
+    cnt = np.zeros(nseg)
+    for k in (1, 2):
+        for a, b in passby_windows(rec.arc_m[k], sensor_arc_m, span_m, circumference_m):
+            seg = (a + b) // 2 // L
+            if b - a < 64 or seg >= nseg or a == 0 or b >= rec.n:
+                continue  # a pass-by cut by the record's ends is not a whole window
+            x = np.stack([rec.channels[chans[i]][a:b] for i in rail])
+            acc[seg] += _window_band_levels(x, rec.fs_hz)
+            cnt[seg] += 1
+    with np.errstate(invalid="ignore"):
+        bands[:, rail, :] = acc / cnt[:, None, None]
+
+
+def _window_band_levels(x: NDArray[np.float64], fs: float) -> NDArray[np.float64]:
+    """Band levels of one short window (Hann periodogram, zero-padded to 2048 points),
+    so the 1/3-octave bands get their share of bins even from a 35 ms window."""
+    f, p = signal.periodogram(x - x.mean(axis=-1, keepdims=True), fs, window="hann", nfft=max(NPERSEG, x.shape[-1]),
+                              axis=-1)
+    df = f[1] - f[0]
+    out = np.empty(x.shape[:-1] + (len(BAND_CENTRES_HZ),))
+    for i, (lo, hi) in enumerate(BAND_EDGES_HZ):
+        sel = (f >= lo) & (f < hi)
+        out[..., i] = 10 * np.log10(np.sum(p[..., sel], axis=-1) * df + 1e-30)
+    return out

@@ -1,0 +1,142 @@
+"""One twin run with a set of effects switched on: the rolling simulation (re-analysed
+track, changed wheel or roughness, AoA round the ring), the sensor-side effects on the
+physical signals, then the rig's instruments and DAQ chain - the same messages a
+recording of the rig would hold, as a :class:`~twin.gap.record.Record`.
+
+The reduced track of a configuration is loaded once per process and kept: a sweep of
+effects re-analyses it (about 2 s) instead of re-building it (about 100 s).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import signal
+
+from twin.config import RigConfig
+from twin.gap.effects import TwinChange, apply_effects
+from twin.gap.record import Record, record_from_blocks
+
+_BASE: dict[str, Any] = {}
+
+
+def base_track(cfg: RigConfig):  # noqa: ANN201
+    """(model, reduced track) of the configuration's own track, cached in the process."""
+    from solver_bridge.modes import config_hash
+    from solver_bridge.track_modal import modal_track
+    from solver_bridge.track_model import assemble
+
+    sim = cfg.simulation
+    key = f"{config_hash(cfg.track)}-{sim.modal_fmax_hz}-{sim.rail_share_min}"
+    if key not in _BASE:
+        model = assemble(cfg.track)
+        _BASE.clear()  # one configuration at a time: a basis is ~100 MB
+        _BASE[key] = (model, modal_track(model, sim.modal_fmax_hz, sim.rail_share_min))
+    return _BASE[key]
+
+
+def changed_track(cfg: RigConfig, ch: TwinChange):  # noqa: ANN201
+    """The reduced track with the change's track effects (None: the baseline's own)."""
+    from solver_bridge.reanalysis import modal_part, reanalyse
+    from solver_bridge.track_model import assemble
+
+    model, tr = base_track(cfg)
+    if not (ch.track_increments or ch.unclipped or ch.zeta_scale):
+        return None
+    dk = np.zeros((tr.n_modes, tr.n_modes))
+    dc = np.zeros_like(dk)
+    for inc in ch.track_increments:
+        a, b = inc(tr, model)
+        dk += a
+        dc += b
+    if ch.unclipped:
+        keep = tuple(s for s in cfg.track.layout.clipped_sleepers if s not in ch.unclipped)
+        m2 = assemble(cfg.track.with_clips(keep))
+        parts = ("fastening_clipped", "fastening_unclipped")
+        dk += modal_part(tr, sum(m2.K[p] for p in parts) - sum(model.K[p] for p in parts))
+        dc += modal_part(tr, sum(m2.C[p] for p in parts) - sum(model.C[p] for p in parts))
+    out = reanalyse(tr, dk, dc) if (ch.track_increments or ch.unclipped) else tr
+    if ch.zeta_scale is not None:
+        out = dataclasses.replace(out, zeta=out.zeta * ch.zeta_scale(out.omega))
+    return out
+
+
+@dataclass
+class PhysicalRun:
+    """The solver's arrays of a whole run (simulation rate), before any sensor."""
+
+    arrays: dict[str, NDArray[np.float64]]
+    fs_hz: float
+
+
+def run_physics(cfg: RigConfig, ch: TwinChange, duration_s: float) -> PhysicalRun:
+    from solver_bridge.rolling import RollingRun
+    from solver_bridge.state_wire import block_arrays
+
+    model, tr = base_track(cfg)
+    track = changed_track(cfg, ch)
+    rr = RollingRun(ch.inputs, duration_s=duration_s, track=track if track is not None else tr,
+                    aoa_variation=ch.aoa_variation)
+    parts: dict[str, list[NDArray]] = {}
+    for b in rr.blocks(duration_s, 8192):
+        for k, v in block_arrays(b, cfg.track.layout.sensor_sleeper).items():
+            parts.setdefault(k, []).append(v)
+    return PhysicalRun({k: np.concatenate(v) for k, v in parts.items()}, rr.fs)
+
+
+def _isolator(x: NDArray[np.float64], fs: float, f0: float, zeta: float) -> NDArray[np.float64]:
+    """Base-excited mass on a spring-damper: (2 zeta w s + w^2) / (s^2 + 2 zeta w s + w^2),
+    bilinear transform pre-warped so the resonance stays at f0."""
+    w = 2 * fs * np.tan(np.pi * f0 / fs)
+    b, a = signal.bilinear([2 * zeta * w, w * w], [1.0, 2 * zeta * w, w * w], fs=fs)
+    return signal.lfilter(b, a, x, axis=0)
+
+
+def _resonator(x: NDArray[np.float64], fs: float, f0: float, q: float) -> NDArray[np.float64]:
+    """A sensor on a mounting block: the same base-excited form, damping 1 / (2 Q)."""
+    return _isolator(x, fs, f0, 0.5 / q)
+
+
+def instrument_record(cfg: RigConfig, ch: TwinChange, phys: PhysicalRun, noise_seed: int | None = None,
+                      source: str = "simulated") -> Record:
+    """The rig's instruments on a physical run, with the change's sensor-side effects."""
+    blocks = instrument_blocks(cfg, ch, phys, noise_seed)
+    return record_from_blocks(blocks, dataclasses.asdict(ch.inputs.condition), source)
+
+
+def instrument_blocks(cfg: RigConfig, ch: TwinChange, phys: PhysicalRun, noise_seed: int | None = None) -> list:
+    """The rig's messages (one block per instrument, positions included) for a whole run."""
+    from sensors.instruments import Instruments
+    from sensors.sensor_set import default_sensor_set
+    from twin.rig_stream import RigStream
+
+    a = dict(phys.arrays)
+    for k in (1, 2):
+        box = a[f"w{k}_wheel_centre_accel"]  # baseline: the box rigid with the axle
+        if ch.aba_isolation is not None:
+            box = _isolator(box, phys.fs_hz, *ch.aba_isolation)
+        a[f"w{k}_axlebox_accel"] = box
+    rail = f"rail_accel_s{cfg.track.layout.sensor_sleeper:03d}"
+    if ch.rail_mount is not None:
+        a[rail] = _resonator(a[rail], phys.fs_hz, *ch.rail_mount)
+    daq = cfg.daq if noise_seed is None else dataclasses.replace(cfg.daq, noise_seed=noise_seed)
+    sset = dataclasses.replace(default_sensor_set(), daq=daq)
+    dyn = dataclasses.replace(cfg.dynamometer, mass_below_kg=ch.dynamometer_mass_kg, compensation=False)
+    ins = Instruments(phys.fs_hz, sset, dyn, cfg.track.layout.sensor_sleeper)
+    stream = RigStream(ins, "gap", np.asarray(cfg.track.layout.spans_m(), float))
+    return stream.blocks(a)
+
+
+def twin_record(cfg: RigConfig, effects: dict[str, dict[str, float]], duration_s: float, seed: int,
+                noise_seed: int | None = None, keep_physics: bool = False) -> tuple[Record, PhysicalRun | None]:
+    """A twin run with ``effects`` on and roughness ``seed``."""
+    inputs = cfg.rolling_inputs()
+    inputs = dataclasses.replace(inputs, roughness=dataclasses.replace(inputs.roughness, seed=seed))
+    ch = apply_effects(inputs, effects)
+    phys = run_physics(cfg, ch, duration_s)
+    rec = instrument_record(cfg, ch, phys, noise_seed if noise_seed is not None else 1000 + seed)
+    return rec, (phys if keep_physics else None)
