@@ -115,7 +115,7 @@ def features_of(rec: Record, cfg: RigConfig) -> SegmentFeatures:
     try:
         return segment_features(rec, lay.circumference_m, lay.n_sleepers, arc, float(spans[lay.sensor_sleeper - 1]))
     except ValueError as exc:
-        raise GapInputError(str(exc)) from None
+        raise GapInputError(f"{rec.path}: {exc}" if rec.path else str(exc)) from None
 
 
 # --- runs ----------------------------------------------------------------------------
@@ -336,7 +336,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
     for n in names:
         if n not in LIBRARY:
             raise GapInputError(f"--effects: {n!r} is not in the library ({', '.join(LIBRARY)})")
-    check_condition(measured, cfg)
+    check_condition(measured, cfg, measured.path or "measured recording")
     circ, n_sl = cfg.track.layout.circumference_m, cfg.track.layout.n_sleepers
     meas = features_of(measured, cfg)
     D = measured.duration_s
@@ -375,7 +375,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         layout = Layout(meas.channels, meas.ring_channels, n_sl)
         if base_feats[0].channels != meas.channels:
             missing = sorted(set(base_feats[0].channels) - set(meas.channels))
-            raise GapInputError(f"measured recording: channels missing: {', '.join(missing) or '?'}")
+            raise GapInputError(f"{measured.path or 'measured recording'}: channels missing: {', '.join(missing) or '?'}")
         F = np.stack([layout.flat(b.combine()) for b in base_feats])
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # a feature no seed reached is NaN, and stays out

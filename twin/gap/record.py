@@ -31,6 +31,7 @@ class Record:
     sleeper: dict[int, NDArray[np.int64]]  # wheel -> nearest sleeper, 1-based (n,)
     condition: dict[str, Any] = field(default_factory=dict)
     source: str = "simulated"
+    path: str = ""  # the file it came from, for messages
 
     @property
     def n(self) -> int:
@@ -113,6 +114,7 @@ def load_record(path: str | Path) -> Record:
     except json.JSONDecodeError:
         raise RecordError(f"{path}: operating condition is not JSON: {cond_txt[:60]!r}") from None
     r = record_from_blocks(blocks, cond, meta.get("source", "measured"))
+    r.path = str(path)
     lens = {k: v.shape[0] for k, v in r.channels.items()}
     if len(set(lens.values())) != 1:
         raise RecordError(f"{path}: channels of different lengths ({min(lens.values())}..{max(lens.values())} samples)")
