@@ -9,23 +9,24 @@ from pathlib import Path
 
 from recordings.block_schema import encode
 from recordings.mcap_file import RecordingWriter, channel_metadata, run_metadata
-from solver_bridge.rolling import RollingRun
 from solver_bridge.state_wire import block_arrays
 from twin.config import RigConfig, dump_config
 
 
 def record_simulation(cfg: RigConfig, duration_s: float, out: str | Path, run: str = "sim",
-                      block_samples: int = 5120, effects: list[str] | None = None) -> dict[str, int]:
+                      block_samples: int = 5120, effects: dict | None = None) -> dict[str, int]:
     """Simulate ``duration_s`` and write the recording; returns samples per instrument."""
     import numpy as np
 
     from twin.rig_stream import RigStream
 
     stream = RigStream(cfg.instruments(), run, np.asarray(cfg.track.layout.spans_m(), float))
-    rr = RollingRun(cfg.rolling_inputs(), duration_s=duration_s)
+    from twin.gap.twin_run import rolling_run
+
+    rr = rolling_run(cfg, duration_s)
     meta = {
         "vtrack.run": run_metadata(run, cfg.rig_name, "simulated", 0, duration_s=str(duration_s),
-                                   effects=json.dumps(effects or []), condition=json.dumps(cfg.condition.__dict__)),
+                                   effects=json.dumps(effects if effects is not None else cfg.effects), condition=json.dumps(cfg.condition.__dict__)),
         "vtrack.rig": {"config_toml": dump_config(cfg)},
     }
     counts: dict[str, int] = {}

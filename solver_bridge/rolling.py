@@ -426,10 +426,12 @@ def nearest_sleeper(arc_m: NDArray[np.float64], sleeper_arc_m: NDArray[np.float6
     return (np.where(d_hi < d_lo, hi, lo) + 1).astype(np.int64)
 
 
-def simulate(inputs: RollingInputs, duration_s: float, progress=None, use_cache: bool = True) -> SimulationResult:
-    """Run ``duration_s`` and collect the npz arrays of the CLI contract."""
+def simulate(inputs: RollingInputs, duration_s: float, progress=None, use_cache: bool = True,
+             run_factory: Callable[[], RollingRun] | None = None) -> SimulationResult:
+    """Run ``duration_s`` and collect the npz arrays of the CLI contract (``run_factory``:
+    builds the run instead, e.g. with effects switched on)."""
     t_setup = time.perf_counter()
-    run = RollingRun(inputs, use_cache=use_cache, duration_s=duration_s)
+    run = run_factory() if run_factory else RollingRun(inputs, use_cache=use_cache, duration_s=duration_s)
     t0 = time.perf_counter()
     setup_s = t0 - t_setup
     blocks = []

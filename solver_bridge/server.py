@@ -116,13 +116,13 @@ class SolverServer:
 
     # --- the run ------------------------------------------------------------------
     def _run(self, cfg: Any, run: str, duration: float, block: int) -> None:
-        from solver_bridge.rolling import RollingRun
+        from twin.gap.twin_run import rolling_run
 
         pub = self.session.declare_publisher(state_key(self.rig, run),
                                              congestion_control=self._zenoh.CongestionControl.BLOCK)
         seq = 0
         try:
-            rr = RollingRun(cfg.rolling_inputs(), duration_s=duration)
+            rr = rolling_run(cfg, duration)
             self.model = {"track_modes": rr.track.n_modes, "track_modes_below_fmax": rr.track.n_modes_total,
                           "modal_fmax_hz": cfg.simulation.modal_fmax_hz, "output_rate_hz": rr.fs, "dt_s": rr.dt,
                           "circumference_m": rr.track.circumference_m, "sleepers": cfg.track.layout.n_sleepers}

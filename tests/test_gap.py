@@ -258,3 +258,25 @@ def test_reanalysis_matches_a_rebuilt_basis(cfg):
             assert rms > 5.0  # the change is large
         else:
             assert rms < lim
+
+
+def test_effects_are_config_and_a_recording_says_which_were_on(tmp_path):
+    from recordings.mcap_file import Recording
+    from recordings.simulated import record_simulation
+    from twin.config import ConfigError, config_from_toml, dump_config
+    from twin.gap.twin_run import rolling_run
+
+    cfg = config_from_toml("[effects.guiding_block_mass]\nextra_mass_kg = 10.0\n", "rig.toml")
+    assert cfg.effects == {"guiding_block_mass": {"extra_mass_kg": 10.0}}
+    assert config_from_toml(dump_config(cfg)).effects == cfg.effects  # round trip
+    rr = rolling_run(cfg, 0.1)
+    assert rr.inputs.wheel.axle_box_mass_kg == pytest.approx(load_config(None).wheel.axle_box_mass_kg + 10.0)
+    p = tmp_path / "e.mcap"
+    record_simulation(cfg, 0.3, p, "e")
+    with Recording(p) as rec:
+        assert json.loads(rec.metadata["vtrack.run"]["effects"]) == cfg.effects
+    for text, msg in (("[effects.gremlins]\nx = 1\n", "effects.gremlins: unknown effect"),
+                      ("[effects.sleeper_bolts]\nstiffening = 20.0\n", "outside its range"),
+                      ("[effects.axle_box_isolation]\nfrequency_hz = 500.0\n", "body of the wheel-assembly model")):
+        with pytest.raises(ConfigError, match=msg):
+            config_from_toml(text, "rig.toml")

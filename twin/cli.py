@@ -200,7 +200,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             _log(f"simulate: {done / cfg.simulation.output_rate_hz:.2f} / {total / cfg.simulation.output_rate_hz:.2f} s")
 
     try:
-        res = simulate(cfg.rolling_inputs(), args.duration, progress=progress)
+        from twin.gap.twin_run import rolling_run
+
+        res = simulate(cfg.rolling_inputs(), args.duration, progress=progress,
+                       run_factory=(lambda: rolling_run(cfg, args.duration)) if cfg.effects else None)
     except ParameterError as exc:
         raise BadInput(f"{exc.field}: {exc.reason}") from None
     except RoughnessError as exc:

@@ -107,7 +107,7 @@ def run_live(cfg: RigConfig, opt: RunOptions) -> dict[str, Any]:
         if opt.record is not None:
             meta = {
                 "vtrack.run": run_metadata(run, opt.rig, "simulated", start_ns, duration_s=str(opt.duration_s),
-                                           effects=json.dumps([]), condition=json.dumps(cfg.condition.__dict__)),
+                                           effects=json.dumps(cfg.effects), condition=json.dumps(cfg.condition.__dict__)),
                 "vtrack.rig": {"config_toml": dump_config(cfg)},
                 "vtrack.sensors": {s.name: json.dumps({"type": s.type, "location": s.location, "axis": s.axis,
                                                        "unit": s.unit, **s.calibration.__dict__})

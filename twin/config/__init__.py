@@ -15,6 +15,9 @@ Example ``rig.toml``::
 
     [condition]
     preload_n = 4500.0
+
+    [effects.sleeper_bolts]      # an unmodelled effect switched on (twin.gap.effects)
+    stiffening = 2.0
 """
 
 from __future__ import annotations
@@ -60,6 +63,9 @@ class RigConfig:
     simulation: Simulation = field(default_factory=Simulation)
     daq: DAQSettings = field(default_factory=DAQSettings)
     dynamometer: DynamometerParameters = field(default_factory=DynamometerParameters)
+    # unmodelled effects switched on: name -> parameters (twin.gap.effects.LIBRARY); the
+    # physics ones change the solver's run, dynamometer_inertia sets the mass below the sensor
+    effects: dict[str, dict[str, float]] = field(default_factory=dict)
 
     def rolling_inputs(self) -> RollingInputs:
         """What the rolling simulation needs from this configuration."""
@@ -71,6 +77,8 @@ class RigConfig:
         the rail sensor at ``track.layout.sensor_sleeper``."""
         sset = sensor_set or dataclasses.replace(default_sensor_set(), daq=self.daq)
         dyn = self.dynamometer if compensation is None else dataclasses.replace(self.dynamometer, compensation=compensation)
+        if "dynamometer_inertia" in self.effects:
+            dyn = dataclasses.replace(dyn, mass_below_kg=self.effects["dynamometer_inertia"]["mass_kg"])
         return Instruments(self.simulation.output_rate_hz, sset, dyn, self.track.layout.sensor_sleeper)
 
 
@@ -113,12 +121,39 @@ def config_from_toml(text: str, source: str = "<config>") -> RigConfig:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: invalid TOML ({exc})") from None
+    effects = data.pop("effects", {})
     try:
         cfg = from_mapping(RigConfig, data)
         validate(cfg)
     except ParameterError as exc:
         raise ConfigError(f"{source}: {exc.field}: {exc.reason}") from None
-    return cfg
+    return dataclasses.replace(cfg, effects=check_effects(effects, source))
+
+
+# effects whose physics the full twin already has as a body or a filter of its own
+_MODELLED_IN_FULL_TWIN = {"axle_box_isolation": "the full twin's axle box is a body of the wheel-assembly model"}
+
+
+def check_effects(effects: object, source: str = "<config>") -> dict[str, dict[str, float]]:
+    """``[effects.NAME]`` tables: library effects with their parameters in range."""
+    from twin.gap.effects import LIBRARY
+
+    if not isinstance(effects, dict):
+        raise ConfigError(f"{source}: effects: expected tables [effects.NAME]")
+    out: dict[str, dict[str, float]] = {}
+    for name, theta in effects.items():
+        if name not in LIBRARY:
+            raise ConfigError(f"{source}: effects.{name}: unknown effect (library: {', '.join(LIBRARY)})")
+        if name in _MODELLED_IN_FULL_TWIN:
+            raise ConfigError(f"{source}: effects.{name}: {_MODELLED_IN_FULL_TWIN[name]}; the effect exists for "
+                              "`vtrack gap`'s published-model baseline")
+        if not isinstance(theta, dict):
+            raise ConfigError(f"{source}: effects.{name}: expected a table of parameters")
+        try:
+            out[name] = LIBRARY[name].check(theta)
+        except (ValueError, TypeError) as exc:
+            raise ConfigError(f"{source}: effects.{name}: {exc}") from None
+    return out
 
 
 def dump_config(cfg: RigConfig) -> str:

@@ -336,6 +336,8 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
     for n in names:
         if n not in LIBRARY:
             raise GapInputError(f"--effects: {n!r} is not in the library ({', '.join(LIBRARY)})")
+    # effects the configuration already switches on are part of the twin, not candidates
+    names = [n for n in names if n not in cfg.effects]
     check_condition(measured, cfg, measured.path or "measured recording")
     circ, n_sl = cfg.track.layout.circumference_m, cfg.track.layout.n_sleepers
     meas = features_of(measured, cfg)
@@ -351,7 +353,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         keys = [runs.submit({}, D, s) for s in range(1, n_seeds)]
         base_in = cfg.rolling_inputs()
         base_in = dataclasses.replace(base_in, roughness=dataclasses.replace(base_in.roughness, seed=0))
-        ch0 = apply_effects(base_in, {})
+        ch0 = apply_effects(base_in, cfg.effects)
         # physics effect responses: submitted now, so the pool works while this process does seed 0
         phys_keys: dict[str, list[tuple[dict[str, float], str]]] = {}
         for n in names:
@@ -412,7 +414,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
                 vals = np.linspace(p.lo, p.hi, 16)
                 d = []
                 for v in vals:
-                    chv = apply_effects(base_in, {n: {p.name: float(v)}})
+                    chv = apply_effects(base_in, {**cfg.effects, n: {p.name: float(v)}})
                     r = instrument_record(cfg, chv, phys0, 1000)
                     d.append(layout.flat(features_of(r, cfg).combine()) - base0)
                 xs = np.linspace(p.lo, p.hi, GRID)
@@ -472,7 +474,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         by_ch: dict[str, float] = {}
         sig_mask = okB & (np.abs(zB) > Z_SIGNIFICANT)
         if selected and verify:
-            eff = {c.name: c.params for c in selected}
+            eff = {**cfg.effects, **{c.name: c.params for c in selected}}
             chv = apply_effects(base_in, eff)
             if chv.physics_changed or chv.inputs != base_in:
                 physv = run_physics(cfg, chv, D)

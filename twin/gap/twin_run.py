@@ -73,14 +73,28 @@ class PhysicalRun:
     fs_hz: float
 
 
-def run_physics(cfg: RigConfig, ch: TwinChange, duration_s: float) -> PhysicalRun:
+def prepared_run(cfg: RigConfig, ch: TwinChange, duration_s: float, energy: bool = False):  # noqa: ANN201
+    """A :class:`~solver_bridge.rolling.RollingRun` with the change's physics effects."""
     from solver_bridge.rolling import RollingRun
+
+    if not ch.physics_changed:
+        return RollingRun(ch.inputs, duration_s=duration_s, energy=energy)
+    _model, tr = base_track(cfg)
+    track = changed_track(cfg, ch)
+    return RollingRun(ch.inputs, duration_s=duration_s, energy=energy, track=track if track is not None else tr,
+                      aoa_variation=ch.aoa_variation)
+
+
+def rolling_run(cfg: RigConfig, duration_s: float, energy: bool = False):  # noqa: ANN201
+    """The configuration's rolling run with its ``[effects]`` switched on (the solver
+    backend, ``vtrack simulate`` and in-process recordings all start runs here)."""
+    return prepared_run(cfg, apply_effects(cfg.rolling_inputs(), cfg.effects), duration_s, energy)
+
+
+def run_physics(cfg: RigConfig, ch: TwinChange, duration_s: float) -> PhysicalRun:
     from solver_bridge.state_wire import block_arrays
 
-    model, tr = base_track(cfg)
-    track = changed_track(cfg, ch)
-    rr = RollingRun(ch.inputs, duration_s=duration_s, track=track if track is not None else tr,
-                    aoa_variation=ch.aoa_variation)
+    rr = prepared_run(cfg, ch, duration_s)
     parts: dict[str, list[NDArray]] = {}
     for b in rr.blocks(duration_s, 8192):
         for k, v in block_arrays(b, cfg.track.layout.sensor_sleeper).items():
@@ -136,7 +150,7 @@ def twin_record(cfg: RigConfig, effects: dict[str, dict[str, float]], duration_s
     """A twin run with ``effects`` on and roughness ``seed``."""
     inputs = cfg.rolling_inputs()
     inputs = dataclasses.replace(inputs, roughness=dataclasses.replace(inputs.roughness, seed=seed))
-    ch = apply_effects(inputs, effects)
+    ch = apply_effects(inputs, {**cfg.effects, **effects})
     phys = run_physics(cfg, ch, duration_s)
     rec = instrument_record(cfg, ch, phys, noise_seed if noise_seed is not None else 1000 + seed)
     return rec, (phys if keep_physics else None)
