@@ -250,6 +250,7 @@ class Diagnosis:
     measured_features: NDArray[np.float64] = field(repr=False, default=None)  # type: ignore[assignment]
     twin_features: NDArray[np.float64] = field(repr=False, default=None)  # type: ignore[assignment]
     twin_after_features: NDArray[np.float64] | None = field(repr=False, default=None)
+    characteristic: list[dict[str, Any]] = field(default_factory=list)
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -263,6 +264,7 @@ class Diagnosis:
             else int(np.sum(np.abs(self.z_after_held) > Z_SIGNIFICANT)),
             "where": self.where,
             "unexplained": self.unexplained,
+            "characteristic_bands": self.characteristic,
             "timing_s": self.timing_s,
             "twin_runs": self.n_runs,
         }
@@ -369,8 +371,8 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         if D not in sess.base:
             phys0 = run_physics(cfg, ch0, D)
             rec0 = instrument_record(cfg, ch0, phys0, 1000)
-            sess.base[D] = (phys0, features_of(rec0, cfg))
-        phys0, f0_seg = sess.base[D]
+            sess.base[D] = (phys0, features_of(rec0, cfg), rec0)
+        phys0, f0_seg, rec0 = sess.base[D]
         base_feats = [f0_seg] + [runs.result(k) for k in keys]
         timing["baseline_s"] = time.perf_counter() - t0
         say(f"baseline: {n_seeds} seeds x {D:.1f} s")
@@ -378,25 +380,35 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         if base_feats[0].channels != meas.channels:
             missing = sorted(set(base_feats[0].channels) - set(meas.channels))
             raise GapInputError(f"{measured.path or 'measured recording'}: channels missing: {', '.join(missing) or '?'}")
-        F = np.stack([layout.flat(b.combine()) for b in base_feats])
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # a feature no seed reached is NaN, and stays out
-            mu = np.nanmean(F, axis=0)
-            var_seed = _pooled_var(layout, np.nanvar(F, axis=0, ddof=1)) * (1 + 1 / n_seeds)
+        A, B = _halves(meas.n_segments)
+        if any(b.n_segments != meas.n_segments for b in base_feats):
+            raise GapInputError(f"{measured.path or 'measured recording'}: twin and measurement cut into different "
+                                "segment counts")
+        # the twin over the same segments as each half: same start, same speed, so the same
+        # stretches of the ring (a half covers the ring unevenly; its twin covers it alike)
         grp = layout.groups()
         floor = np.array([FLOOR["bands"], FLOOR["ring"], FLOOR["sleeper"]])[grp]
-        A, B = _halves(meas.n_segments)
 
-        def half(idx):  # noqa: ANN001, ANN202
+        def twin_stats(idx):  # noqa: ANN001, ANN202
+            F = np.stack([layout.flat(b.combine(idx)) for b in base_feats])
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # a feature no seed reached is NaN, and stays out
+                return np.nanmean(F, axis=0), _pooled_var(layout, np.nanvar(F, axis=0, ddof=1)) * (1 + 1 / n_seeds)
+
+        mu, _v = twin_stats(None)
+        muA, varA = twin_stats(A)
+        muB, varB = twin_stats(B)
+
+        def half(idx, var_seed):  # noqa: ANN001, ANN202
             f = layout.flat(meas.combine(idx))
             sp = meas.segment_spread(idx)
             v = np.concatenate([np.ravel(sp["bands"]) ** 2, np.ravel(sp["ring"]) ** 2, np.zeros(N_SLEEPER_BANDS * n_sl)])
             sig = np.sqrt(var_seed + np.nan_to_num(v) + floor**2)
             return f, sig
 
-        yA, sA = half(A)
-        yB, sB = half(B)
-        gA, gB = yA - mu, yB - mu
+        yA, sA = half(A, varA)
+        yB, sB = half(B, varB)
+        gA, gB = yA - muA, yB - muB
         okA, okB = np.isfinite(gA) & np.isfinite(sA), np.isfinite(gB) & np.isfinite(sB)
         zA = np.where(okA, gA / sA, 0.0)
         zB = np.where(okB, gB / sB, 0.0)
@@ -469,7 +481,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
 
         # verification: the twin re-run with the selected effects -----------------------
         t3 = time.perf_counter()
-        z_after = gap_after = twin_after = None
+        z_after = gap_after = twin_after = rec_after = None
         shrink = None
         by_ch: dict[str, float] = {}
         sig_mask = okB & (np.abs(zB) > Z_SIGNIFICANT)
@@ -481,13 +493,15 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
             else:
                 physv = phys0
             recv = instrument_record(cfg, chv, physv, 1000)
-            fv = layout.flat(features_of(recv, cfg).combine())
-            twin_after = mu + (fv - base0)
-            z_after = np.where(okB, (yB - twin_after) / sB, 0.0)
+            rec_after = recv
+            fv = features_of(recv, cfg)
+            twin_after = mu + (layout.flat(fv.combine()) - base0)
+            twin_after_B = muB + (layout.flat(fv.combine(B)) - layout.flat(f0_seg.combine(B)))
+            z_after = np.where(okB, (yB - twin_after_B) / sB, 0.0)
             gap_after = y_all - twin_after
         elif selected:
             twin_after = mu + chosen_delta
-            z_after = np.where(okB, (yB - twin_after) / sB, 0.0)
+            z_after = np.where(okB, (yB - muB - chosen_delta) / sB, 0.0)
             gap_after = y_all - twin_after
         if sig_mask.any():
             zb2 = np.sum(zB[sig_mask] ** 2)
@@ -504,10 +518,11 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         za = zB if z_after is None else z_after
         unexplained = _describe_cells(layout, okB & (np.abs(za) > Z_SIGNIFICANT), za)
         where = _describe_cells(layout, sig_mask, zB)
+        charac = _characteristic(cfg, measured, rec0, rec_after)
         timing["total_s"] = time.perf_counter() - t_all
         return Diagnosis(layout, selected, ranking, zB, z_after, y_all - mu, gap_after, shrink, by_ch, unexplained,
                          where, timing, runs.n_runs - n_runs0 + 1 + (1 if selected and verify else 0), y_all, mu,
-                         twin_after)
+                         twin_after, charac)
     finally:
         if session is None:
             sess.close()
@@ -564,3 +579,48 @@ def _missing_clip_response(layout: Layout, zA, cfg: RigConfig, runs: Runs, Ds: f
         grid.append({"sleeper": float(s)})
         dl.append(layout.flat(runs.result(k).combine()) - base0_s)
     return Response(e, grid, np.stack(dl), f"candidates from the local gap: sleepers {', '.join(map(str, cand))}")
+
+
+def _characteristic(cfg: RigConfig, measured: Record, twin: Record, after: Record | None) -> list[dict[str, Any]]:
+    """The gap in the bands the model's own physics defines (P2, sleeper passing, axle and
+    wheel modes), per channel: measured - twin (dB), its spread over quarters of the
+    measured record, and the same after the selected effects."""
+    from twin.gap.features import band_levels_in, characteristic_bands
+
+    try:
+        p2_hz = _p2_hz(cfg)
+    except Exception:  # noqa: BLE001 (a report extra must not fail the diagnosis)
+        return []
+    lay = cfg.track.layout
+    span = float(np.mean(lay.spans_m()))
+    bands = characteristic_bands(cfg.wheel, cfg.condition.speed_m_per_s, span, p2_hz)
+    m = band_levels_in(measured, bands)
+    t = band_levels_in(twin, bands)
+    a = band_levels_in(after, bands) if after is not None else None
+    out = []
+    for j, (name, lo, hi) in enumerate(bands):
+        row: dict[str, Any] = {"band": name, "f_lo_hz": round(lo, 1), "f_hi_hz": round(hi, 1), "channels": {}}
+        for c in m:
+            if c not in t:
+                continue
+            sd = float(np.std(m[c][:, j], ddof=1) / np.sqrt(m[c].shape[0]))
+            g = float(m[c][:, j].mean() - t[c][:, j].mean())
+            e = {"gap_db": round(g, 2), "se_db": round(sd, 2)}
+            if a is not None and c in a:
+                e["gap_after_db"] = round(float(m[c][:, j].mean() - a[c][:, j].mean()), 2)
+            row["channels"][c] = e
+        out.append(row)
+    return out
+
+
+def _p2_hz(cfg: RigConfig) -> float:
+    """The model's P2 resonance (unsprung mass on contact and track stiffness), cached."""
+    key = ("p2", repr(cfg.wheel), repr(cfg.condition), repr(cfg.track))
+    if key not in _P2:
+        from twin.gap.twin_run import rolling_run
+
+        _P2[key] = rolling_run(cfg, 0.01).p2_resonance_hz()
+    return _P2[key]
+
+
+_P2: dict[tuple[str, ...], float] = {}

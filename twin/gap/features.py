@@ -178,3 +178,31 @@ def _window_band_levels(x: NDArray[np.float64], fs: float) -> NDArray[np.float64
         sel = (f >= lo) & (f < hi)
         out[..., i] = 10 * np.log10(np.sum(p[..., sel], axis=-1) * df + 1e-30)
     return out
+
+
+def characteristic_bands(cfg_wheel, speed_m_per_s: float, span_m: float, p2_hz: float) -> list[tuple[str, float, float]]:
+    """(name, f_lo, f_hi) of the bands the model's own physics defines: the P2 resonance,
+    sleeper passing and its first harmonics, the axle bending mode and the wheel modes."""
+    f_sp = speed_m_per_s / span_m
+    out = [("P2", 0.85 * p2_hz, 1.15 * p2_hz)]
+    out += [(f"sleeper passing x{k}", k * f_sp - 2.0, k * f_sp + 2.0) for k in (1, 2, 3)]
+    out.append(("axle bending", 0.95 * cfg_wheel.axle_bending_hz, 1.05 * cfg_wheel.axle_bending_hz))
+    for m in cfg_wheel.flexible_modes:
+        out.append((f"wheel mode {m.frequency_hz:.0f} Hz", 0.97 * m.frequency_hz, 1.03 * m.frequency_hz))
+    return out
+
+
+def band_levels_in(rec: Record, bands: list[tuple[str, float, float]], n_parts: int = 4) -> dict[str, NDArray[np.float64]]:
+    """Per channel: (n_parts, n_bands) levels (dB) of the named bands over consecutive
+    parts of the record (fine Welch, 8192 samples, so sleeper passing resolves)."""
+    out = {}
+    for c in channel_order(rec):
+        x = rec.channels[c]
+        parts = np.array_split(x, n_parts)
+        rows = []
+        for part in parts:
+            f, p = signal.welch(part - part.mean(), rec.fs_hz, nperseg=min(8192, part.size))
+            df = f[1] - f[0]
+            rows.append([10 * np.log10(np.sum(p[(f >= lo) & (f <= hi)]) * df + 1e-30) for _n, lo, hi in bands])
+        out[c] = np.array(rows)
+    return out

@@ -136,6 +136,21 @@ def write_report(d: Diagnosis, out: Path, measured: str, config: str, effects: l
         "<b>no candidate explains a significant gap</b>"
     shrink = "" if d.shrinkage_held is None else f"<p>held-out gap shrinkage: <b>{100 * d.shrinkage_held:.0f} %</b> " \
         "(chi-square over the cells significant before, re-simulated with the fitted effects)</p>"
+    keych = [c for c in lay.channels if c in ("wheel1/dynamometer/Z", "wheel1/dynamometer/Y", "wheel1/axlebox/Z")
+             or (c.startswith("track/") and c.endswith(("/Y", "/Z")))]
+    crow = []
+    for b in d.characteristic:
+        cells = []
+        for c in keych:
+            e = b["channels"].get(c)
+            if e is None:
+                cells.append("<td></td>")
+                continue
+            aft = f" &rarr; {e['gap_after_db']:+.1f}" if "gap_after_db" in e else ""
+            cells.append(f"<td>{e['gap_db']:+.1f} &plusmn; {e['se_db']:.1f}{aft}</td>")
+        crow.append(f"<tr><td>{html.escape(b['band'])} ({b['f_lo_hz']:.0f}-{b['f_hi_hz']:.0f} Hz)</td>{''.join(cells)}</tr>")
+    ctable = ("<table><tr><th>band</th>" + "".join(f"<th>{html.escape(c)}</th>" for c in keych) + "</tr>"
+              + "".join(crow) + "</table>") if crow else "<p>not computed</p>"
     li = lambda xs: "".join(f"<li>{html.escape(x)}</li>" for x in xs) or "<li>none</li>"  # noqa: E731
     after = '<img src="gap_after.png">' if d.gap_db_after is not None else ""
     page = f"""<!doctype html><html><head><meta charset="utf-8"><title>vtrack gap: {html.escape(measured)}</title>
@@ -150,6 +165,7 @@ img{{max-width:100%}}</style></head><body>
 <h2>Ranking (fit on half A, scored on half B)</h2>
 <table><tr><th>effect</th><th>BRIEF item</th><th>fitted parameters</th><th>held-out chi-square</th><th>penalty</th>
 <th>score</th></tr>{rows}</table>
+<h2>Characteristic bands of the model (measured - twin, dB; &rarr; after the effects)</h2>{ctable}
 <h2>Gap heat maps</h2><img src="gap_before.png">{after}
 <h2>Band spectra</h2><img src="spectra.png">
 <h2>Along the ring</h2><img src="ring.png">
