@@ -41,7 +41,7 @@ N_SLEEPER_BANDS = len(SLEEPER_BANDS_HZ)
 from twin.gap.record import Record, RecordError
 
 Z_SIGNIFICANT = 3.0
-MIN_SCORE = 20.0  # held-out chi-square drop (after the BIC penalty) for an effect to count
+MIN_SCORE = 10.0  # held-out chi-square drop (after the BIC penalty) for an effect to count
 MAX_EFFECTS = 3
 SURROGATE_S = 4.0  # length of the effect-response runs (s of simulated time)
 GRID = 41  # fit grid per continuous parameter
@@ -389,25 +389,25 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         grp = layout.groups()
         floor = np.array([FLOOR["bands"], FLOOR["ring"], FLOOR["sleeper"]])[grp]
 
-        def twin_stats(idx):  # noqa: ANN001, ANN202
-            F = np.stack([layout.flat(b.combine(idx)) for b in base_feats])
+        def twin_stats(idx, wheel=None):  # noqa: ANN001, ANN202
+            F = np.stack([layout.flat(b.combine(idx, wheel)) for b in base_feats])
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # a feature no seed reached is NaN, and stays out
                 return np.nanmean(F, axis=0), _pooled_var(layout, np.nanvar(F, axis=0, ddof=1)) * (1 + 1 / n_seeds)
 
         mu, _v = twin_stats(None)
-        muA, varA = twin_stats(A)
-        muB, varB = twin_stats(B)
+        muA, varA = twin_stats(A, 1)
+        muB, varB = twin_stats(B, 2)
 
-        def half(idx, var_seed):  # noqa: ANN001, ANN202
-            f = layout.flat(meas.combine(idx))
+        def half(idx, var_seed, wheel):  # noqa: ANN001, ANN202
+            f = layout.flat(meas.combine(idx, wheel))
             sp = meas.segment_spread(idx)
             v = np.concatenate([np.ravel(sp["bands"]) ** 2, np.ravel(sp["ring"]) ** 2, np.zeros(N_SLEEPER_BANDS * n_sl)])
             sig = np.sqrt(var_seed + np.nan_to_num(v) + floor**2)
             return f, sig
 
-        yA, sA = half(A, varA)
-        yB, sB = half(B, varB)
+        yA, sA = half(A, varA, 1)  # fit: even segments, and wheel 1's sleeper passes
+        yB, sB = half(B, varB, 2)  # held out: odd segments, and wheel 2's
         gA, gB = yA - muA, yB - muB
         okA, okB = np.isfinite(gA) & np.isfinite(sA), np.isfinite(gB) & np.isfinite(sB)
         zA = np.where(okA, gA / sA, 0.0)
@@ -496,7 +496,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
             rec_after = recv
             fv = features_of(recv, cfg)
             twin_after = mu + (layout.flat(fv.combine()) - base0)
-            twin_after_B = muB + (layout.flat(fv.combine(B)) - layout.flat(f0_seg.combine(B)))
+            twin_after_B = muB + (layout.flat(fv.combine(B, 2)) - layout.flat(f0_seg.combine(B, 2)))
             z_after = np.where(okB, (yB - twin_after_B) / sB, 0.0)
             gap_after = y_all - twin_after
         elif selected:
@@ -546,7 +546,9 @@ def _fit(resp: Response, gA, sA, okA, gB, sB, okB, nB: int) -> Candidate:  # noq
     zB0 = np.where(okB, gB / np.where(okB, sB, 1.0), 0.0)
     zB1 = np.where(okB, (gB - np.nan_to_num(resp.delta[i])) / np.where(okB, sB, 1.0), 0.0)
     chiB0, chiB1 = float(loss(zB0)), float(loss(zB1))
-    k = len(resp.effect.parameters) + (1 if resp.effect.name == "missing_clip" else 0)
+    # one penalty per fitted parameter; the missing clip's sleeper was searched on half A,
+    # on half B it is one fixed choice (a candidate), so it counts once like the others
+    k = len(resp.effect.parameters)
     pen = k * math.log(max(nB, 2))
     # uncertainty: the grid points within chi-square + (reduced chi-square) of the best
     dof = max(int(np.sum(okA)) - k, 1)

@@ -38,7 +38,7 @@ NPERSEG = 2048
 @dataclass
 class SegmentFeatures:
     """Per segment: band levels (seg, ch, band), ring sums and counts (seg, ch, sector),
-    sleeper power sums and counts (seg, sleeper)."""
+    sleeper power sums and counts (seg, wheel, band x sleeper)."""
 
     channels: list[str]
     ring_channels: list[str]
@@ -52,16 +52,24 @@ class SegmentFeatures:
     def n_segments(self) -> int:
         return self.bands.shape[0]
 
-    def combine(self, idx: NDArray[np.int64] | slice | None = None) -> dict[str, NDArray[np.float64]]:
+    def combine(self, idx: NDArray[np.int64] | slice | None = None,
+                sleeper_wheel: int | None = None) -> dict[str, NDArray[np.float64]]:
         """Feature values over a set of segments: mean band level, sector mean force,
-        sleeper level (NaN where the set never passed the sleeper)."""
+        sleeper level (NaN where the set never passed the sleeper). ``sleeper_wheel``:
+        the sleeper levels of that wheel only, over the whole record - a local cause
+        must be seen by the held-out half, and a short record passes each sleeper about
+        once per wheel, so the halves split the sleeper passes by wheel, not by time."""
         idx = slice(None) if idx is None else idx
+        if sleeper_wheel is None:
+            sls, sln = self.sleeper_sum[idx].sum(axis=(0, 1)), self.sleeper_n[idx].sum(axis=(0, 1))
+        else:
+            sls, sln = self.sleeper_sum[:, sleeper_wheel - 1].sum(axis=0), self.sleeper_n[:, sleeper_wheel - 1].sum(axis=0)
         with np.errstate(invalid="ignore", divide="ignore"):
             bb = self.bands[idx]
             n_ok = np.sum(np.isfinite(bb), axis=0)
             b = np.where(n_ok > 0, np.nansum(bb, axis=0) / np.maximum(n_ok, 1), np.nan)
             ring = self.ring_sum[idx].sum(axis=0) / self.ring_n[idx].sum(axis=0)
-            sl = 10 * np.log10(self.sleeper_sum[idx].sum(axis=0) / self.sleeper_n[idx].sum(axis=0))
+            sl = 10 * np.log10(sls / sln)
         return {"bands": b, "ring": ring, "sleeper": np.where(np.isfinite(sl), sl, np.nan)}
 
     def segment_spread(self, idx: NDArray[np.int64]) -> dict[str, NDArray[np.float64]]:
@@ -117,8 +125,8 @@ def segment_features(rec: Record, circumference_m: float, n_sleepers: int, senso
     ring_n = np.zeros((nseg, len(ring_ch), N_SECTORS))
     nb = len(SLEEPER_BANDS_HZ)
     sos = [signal.butter(4, b, btype="bandpass", fs=fs, output="sos") for b in SLEEPER_BANDS_HZ]
-    sl_sum = np.zeros((nseg, nb * n_sleepers))
-    sl_n = np.zeros((nseg, nb * n_sleepers))
+    sl_sum = np.zeros((nseg, 2, nb * n_sleepers))
+    sl_n = np.zeros((nseg, 2, nb * n_sleepers))
     seg_of = np.repeat(np.arange(nseg), L)
     w_edge = np.ones(nseg * L)
     e = int(round(EDGE_S * fs))
@@ -139,8 +147,8 @@ def segment_features(rec: Record, circumference_m: float, n_sleepers: int, senso
         for j, so in enumerate(sos):
             hp = signal.sosfiltfilt(so, z - z.mean())[: nseg * L]
             flat = seg_of * (nb * n_sleepers) + j * n_sleepers + s
-            sl_sum += np.bincount(flat, w_edge * hp**2, nseg * nb * n_sleepers).reshape(nseg, -1)
-            sl_n += np.bincount(flat, w_edge, nseg * nb * n_sleepers).reshape(nseg, -1)
+            sl_sum[:, k - 1] += np.bincount(flat, w_edge * hp**2, nseg * nb * n_sleepers).reshape(nseg, -1)
+            sl_n[:, k - 1] += np.bincount(flat, w_edge, nseg * nb * n_sleepers).reshape(nseg, -1)
     return SegmentFeatures(chans, ring_ch, bands, ring_sum, ring_n, sl_sum, sl_n)
 
 
