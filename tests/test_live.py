@@ -83,9 +83,16 @@ def test_run_publishes_every_sample_and_records_the_same_bytes(tmp_path):
     assert {sc.encoding for sc in s.schemas.values()} == {"protobuf"}
 
 
+def _default_sigint() -> None:
+    # a test runner started in the background of a shell has SIGINT ignored, and a child
+    # inherits that: give the run the handler an interactive Ctrl-C would meet
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start_long_run(tmp_path: Path, ep: str, rec: Path) -> subprocess.Popen:
     return subprocess.Popen([*VTRACK, "run", "--duration", "60", "--record", str(rec), "--connect", ep, "--run", "long"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                            preexec_fn=_default_sigint)
 
 
 def _wait_for_data(rec: Path, timeout: float = 120.0) -> None:
