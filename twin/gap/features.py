@@ -98,8 +98,13 @@ def channel_order(rec: Record) -> list[str]:
 def band_levels(x: NDArray[np.float64], fs: float) -> NDArray[np.float64]:
     """(..., n) -> (..., n_bands) 1/3-octave band levels, dB re 1 unit^2."""
     f, p = signal.welch(x, fs, nperseg=min(NPERSEG, x.shape[-1]), axis=-1)
+    return _third_octaves(f, p)
+
+
+def _third_octaves(f: NDArray[np.float64], p: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A one-sided PSD (..., n_freq) summed into the 1/3-octave bands, dB."""
     df = f[1] - f[0]
-    out = np.empty(x.shape[:-1] + (len(BAND_CENTRES_HZ),))
+    out = np.empty(p.shape[:-1] + (len(BAND_CENTRES_HZ),))
     for i, (lo, hi) in enumerate(BAND_EDGES_HZ):
         sel = (f >= lo) & (f < hi)
         out[..., i] = 10 * np.log10(np.sum(p[..., sel], axis=-1) * df + 1e-30)
@@ -180,12 +185,7 @@ def _window_band_levels(x: NDArray[np.float64], fs: float) -> NDArray[np.float64
     so the 1/3-octave bands get their share of bins even from a 35 ms window."""
     f, p = signal.periodogram(x - x.mean(axis=-1, keepdims=True), fs, window="hann", nfft=max(NPERSEG, x.shape[-1]),
                               axis=-1)
-    df = f[1] - f[0]
-    out = np.empty(x.shape[:-1] + (len(BAND_CENTRES_HZ),))
-    for i, (lo, hi) in enumerate(BAND_EDGES_HZ):
-        sel = (f >= lo) & (f < hi)
-        out[..., i] = 10 * np.log10(np.sum(p[..., sel], axis=-1) * df + 1e-30)
-    return out
+    return _third_octaves(f, p)
 
 
 def characteristic_bands(cfg_wheel, speed_m_per_s: float, span_m: float, p2_hz: float) -> list[tuple[str, float, float]]:
