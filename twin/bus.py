@@ -16,6 +16,9 @@ Congestion control per stream: the solver's state stream and the recorder are
 ``DROP`` at ``DATA`` priority, so a slow subscriber loses samples, not the twin's pace
 (viewers should subscribe with a ``RingChannel``, keeping only the newest).
 
+Shared memory is off (see :func:`config_dict`): its lazy set-up stalled a put by
+6-13 ms once per session, more than the replay's 1 ms timing budget.
+
 Network exposure with authentication (zenoh's own mechanisms): see ``secure_config``.
 """
 
@@ -57,6 +60,11 @@ def config_dict(mode: str = "client", listen: Sequence[str] = (), connect: Seque
     conf["transport"] = {"link": {"tx": {"queue": {
         "congestion_control": {"drop": {"wait_before_drop": 100, "max_wait_before_drop_fragments": 1000}},
         "size": {"data": 16}}}}}
+    # zenoh 1.x sets up its shared-memory transport lazily, inside the first put of a
+    # payload above 3 KB that follows the first one: 6-13 ms in that put (a 16 MB segment
+    # mlock-ed, watchdog threads started), measured with strace. A replay or a live run
+    # would show it as one late block per session. Off: every link here is TCP anyway.
+    conf["transport"]["shared_memory"] = {"enabled": False}
     if usrpwd:
         conf["transport"]["auth"] = {"usrpwd": usrpwd}
     return conf
