@@ -114,6 +114,25 @@ def main() -> None:
     fig.tight_layout()
     fig.savefig(out / "rolling_sleeper_passing.png", dpi=120)
 
+    # the option: track modes above 1 kHz lumped per contact (solver_bridge.lumping)
+    import dataclasses
+
+    lump_inputs = cfg.rolling_inputs()
+    lump_inputs = dataclasses.replace(lump_inputs, simulation=dataclasses.replace(lump_inputs.simulation,
+                                                                                  lump_above_hz=1000.0))
+    simulate(lump_inputs, 0.05)  # builds (and caches) the lumped tables
+    lump = simulate(lump_inputs, args.duration)
+    ls = lump.summary
+
+    def band(x, lo, hi):
+        f, p = welch(x - x.mean(), fs, nperseg=8192)
+        return 10 * np.log10(p[(f >= lo) & (f < hi)].sum())
+
+    la = lump.arrays
+    d_low = band(la["w1_contact_force"][:, 2], 100, 600) - band(a["w1_contact_force"][:, 2], 100, 600)
+    d_hi = band(la["w1_contact_force"][:, 2], 2000, 5000) - band(a["w1_contact_force"][:, 2], 2000, 5000)
+    d_rail = band(la["rail_accel_s075"][:, 2], 2000, 5000) - band(a["rail_accel_s075"][:, 2], 2000, 5000)
+    n_p = ls["lumped_oscillators_per_wheel"]
     lines = [
         "## Rolling simulation (issue 3)",
         "",
@@ -128,6 +147,10 @@ def main() -> None:
         f"| preparation from the cache (basis, compiled kernel) | {t_prep:.1f} s | - |",
         f"| {args.duration:g} s simulated, two wheels, x/y/z | {s['wall_s']:.2f} s wall | - |",
         f"| real-time factor | {s['real_time_factor']:.2f}x | >= 10x |",
+        f"| real-time factor, option `lump_above_hz = 1000` ({ls['track_modes']} exact modes; {n_p} lumped "
+        f"oscillators per wheel replace the {s['track_modes'] - ls['track_modes']} above 1 kHz) | {ls['real_time_factor']:.2f}x | - |",
+        f"| lumped minus exact, wheel 1 Fz 100-600 Hz / 2-5 kHz, rail Z 2-5 kHz | {d_low:+.1f} / {d_hi:+.1f} / "
+        f"{d_rail:+.1f} dB | - |",
         f"| peak memory of the run (max RSS, basis cached) | {peak_mb:.0f} MB | <= 2048 MB |",
         f"| P2 (linear model at the contact) | {f_p2:.0f} Hz | - |",
         "",

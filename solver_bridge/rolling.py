@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from scipy.optimize import brentq
 
 from solver_bridge.contact import creep_law, hertz_patch, she_saturation
+from solver_bridge.lumping import LumpedTrack, lumped_track
 from solver_bridge.rolling_parameters import ContactParameters, OperatingCondition, Roughness, Simulation, WheelAssembly
 from solver_bridge.roughness import Profile, add_joint_dips, contact_filtered, load_profile_csv, synthetic_profile
 from solver_bridge.schema import ParameterError
@@ -84,6 +85,21 @@ def _foh(A: NDArray[np.float64], B: NDArray[np.float64], dt: float) -> tuple[NDA
     return phi, g1 - g2, g2
 
 
+def _modal_foh(omega: NDArray[np.float64], zeta: NDArray[np.float64], dt: float) -> tuple[NDArray, ...]:
+    """FOH coefficients of unit-mass oscillators: p11, p12, p21, p22, b0q, b0v, b1q, b1v."""
+    nm = omega.size
+    A = np.zeros((nm, 2, 2))
+    A[:, 0, 1] = 1.0
+    A[:, 1, 0] = -(omega**2)
+    A[:, 1, 1] = -2.0 * zeta * omega
+    B = np.zeros((nm, 2, 1))
+    B[:, 1, 0] = 1.0
+    P, B0, B1 = _foh(A, B, dt)
+    c = np.ascontiguousarray
+    return (c(P[:, 0, 0]), c(P[:, 0, 1]), c(P[:, 1, 0]), c(P[:, 1, 1]), c(B0[:, 0, 0]), c(B0[:, 1, 0]),
+            c(B1[:, 0, 0]), c(B1[:, 1, 0]))
+
+
 class RollingRun:
     """A prepared rolling run; iterate :meth:`blocks` to advance it."""
 
@@ -121,20 +137,45 @@ class RollingRun:
                 "simulation.steps_per_sample",
                 f"a step of {self.dt * 1e6:.1f} us moves the wheel {self.v * self.dt * 1e3:.3f} mm, more than the "
                 f"{KNOT_M * 1e3:g} mm shape knots: raise output_rate_hz or steps_per_sample")
-        nm = tr.n_modes
-        w = tr.omega
-        A = np.zeros((nm, 2, 2))
-        A[:, 0, 1] = 1.0
-        A[:, 1, 0] = -(w**2)
-        A[:, 1, 1] = -2.0 * tr.zeta * w
-        B = np.zeros((nm, 2, 1))
-        B[:, 1, 0] = 1.0
-        P, B0, B1 = _foh(A, B, self.dt)
+        # rail sensor: head of the rail above the sensor sleeper
+        j = inputs.track.layout.sensor_sleeper - 1
+        node = int(model.mesh.rail_node_at_sleeper[j])
+        self.sensor_arc = float(model.mesh.rail_arc_m[node])
+        # exact modes below the split, lumped oscillators per wheel above it
+        split = sim.lump_above_hz
+        if 0.0 < split < float(tr.omega.max()) / (2 * np.pi):
+            self.lumped: LumpedTrack | None = lumped_track(tr, split, self.sensor_arc, use_cache=use_cache)
+            self.low = self.lumped.low
+        else:
+            self.lumped = None
+            self.low = np.arange(tr.n_modes)
         c = np.ascontiguousarray
-        self.p11, self.p12, self.p21, self.p22 = (c(P[:, 0, 0]), c(P[:, 0, 1]), c(P[:, 1, 0]), c(P[:, 1, 1]))
-        self.b0q, self.b0v, self.b1q, self.b1v = c(B0[:, 0, 0]), c(B0[:, 1, 0]), c(B1[:, 0, 0]), c(B1[:, 1, 0])
+        self.rail_shapes = c(tr.rail_shapes[:, :, self.low]) if self.lumped is not None else tr.rail_shapes
+        nm = self.low.size
+        w = tr.omega[self.low]
+        self.p11, self.p12, self.p21, self.p22, self.b0q, self.b0v, self.b1q, self.b1v = _modal_foh(
+            w, tr.zeta[self.low], self.dt)
         self.omega2 = c(w**2)
-        self.two_zw = c(2.0 * tr.zeta * w)
+        self.two_zw = c(2.0 * tr.zeta[self.low] * w)
+        lt = self.lumped
+        npm = lt.n_pseudo if lt is not None else 0
+        if lt is not None:
+            (self.pp11, self.pp12, self.pp21, self.pp22, self.pb0q, self.pb0v, self.pb1q,
+             self.pb1v) = _modal_foh(lt.omega, lt.zeta, self.dt)
+            self.pomega2 = c(lt.omega**2)
+            self.ptwo_zw = c(2.0 * lt.zeta * lt.omega)
+            self.ltab, self.mtab, self.pitch = lt.shapes, lt.sensor, lt.pitch_m
+        else:
+            z = np.zeros(0)
+            (self.pp11, self.pp12, self.pp21, self.pp22, self.pb0q, self.pb0v, self.pb1q, self.pb1v,
+             self.pomega2, self.ptwo_zw) = (z,) * 10
+            self.ltab = self.mtab = np.zeros((1, 3, 0))
+            self.pitch = 1.0
+        self.pq = np.zeros((N_WHEELS, npm))
+        self.pqd = np.zeros((N_WHEELS, npm))
+        self.pfm = np.zeros((N_WHEELS, npm))
+        self.pknots = np.zeros((N_WHEELS, 3, 3, npm))
+        self.psens = np.zeros((N_WHEELS, 3, 3, npm))
         # wheel assembly
         wa: WheelAssemblyModel = wheel_assembly_model(inputs.wheel)
         self.wa = wa
@@ -168,7 +209,7 @@ class RollingRun:
         # static equilibrium ---------------------------------------------------------
         self.q = np.zeros(nm)
         self.qd = np.zeros(nm)
-        shapes0 = [tr.head_shape(s) for s in self.s0]
+        shapes0 = [tr.head_shape(s)[:, self.low] for s in self.s0]
         f_modal = -sum(sh.T @ self.F0 for sh in shapes0)
         self.q = f_modal / w**2
         self.fm = c(f_modal)
@@ -200,30 +241,41 @@ class RollingRun:
         self.gq_b = np.zeros((N_WHEELS, 3, 3))
         self.gv_a = np.zeros((N_WHEELS, 3, 3))
         self.gv_b = np.zeros((N_WHEELS, 3, 3))
-        args = (C, tr.elem_start_m, tr.elem_length_m, tr.elem_nodes, tr.rail_shapes, tr.head_height_m)
+        args = (C, tr.elem_start_m, tr.elem_length_m, tr.elem_nodes, self.rail_shapes, tr.head_height_m)
         for k in range(N_WHEELS):
             knot_shape(self.knot_idx[k] * KNOT_M, *args, self.shape_a(k))
             knot_shape((self.knot_idx[k] + 1) * KNOT_M, *args, self.shape_b(k))
             knot_compliance(self.shape_a(k), self.b1q, self.b1v, self.gq_a[k], self.gv_a[k])
             knot_compliance(self.shape_b(k), self.b1q, self.b1v, self.gq_b[k], self.gv_b[k])
+            if npm:
+                for sl, arc in ((0, self.knot_idx[k] * KNOT_M), (1, (self.knot_idx[k] + 1) * KNOT_M)):
+                    self.pknots[k, sl] = lt.at(lt.shapes, arc, C)
+                    self.psens[k, sl] = lt.at(lt.sensor, arc, C)
+                for sl, gq, gv in ((0, self.gq_a, self.gv_a), (1, self.gq_b, self.gv_b)):
+                    L = self.pknots[k, sl]
+                    gq[k] += (L * self.pb1q) @ L.T
+                    gv[k] += (L * self.pb1v) @ L.T
         # the static start sits at knot-interpolated shapes; re-solve the track statics
         # with exactly the kernel's interpolation so the start is an equilibrium of it
         phis = [self._interp_shape(k) for k in range(N_WHEELS)]
         f_modal = -sum(ph.T @ self.F0 for ph in phis)
         self.q = f_modal / w**2
         self.fm = c(f_modal)
+        u_lumped = np.zeros(N_WHEELS)
+        for k in range(N_WHEELS if npm else 0):
+            al = (self.s_arc[k] - self.knot_idx[k] * KNOT_M) / KNOT_M
+            L = self.pknots[k, 0] + al * (self.pknots[k, 1] - self.pknots[k, 0])
+            self.pfm[k] = -(L.T @ self.F0)
+            self.pq[k] = self.pfm[k] / self.pomega2
+            u_lumped[k] = L[2] @ self.pq[k]
         for k in range(N_WHEELS):
-            z0, d = self._static_wheel(wa, phis[k][2] @ self.q + r_start[k] - delta0)
+            z0, d = self._static_wheel(wa, phis[k][2] @ self.q + u_lumped[k] + r_start[k] - delta0)
             self.X[k, :nd] = z0
             self.dvec = d
         Bw[nd:, 3] = Minv @ self.dvec
         Phi_w, B0w, B1w = _foh(Aw, Bw, self.dt)
         self.Bd = c(B0w[:, 3] + B1w[:, 3])
-        # sensor: head of the rail above the sensor sleeper
-        j = inputs.track.layout.sensor_sleeper - 1
-        node = int(model.mesh.rail_node_at_sleeper[j])
-        self.sensor_arc = float(model.mesh.rail_arc_m[node])
-        self.sensor_shape = c(tr.head_shape(self.sensor_arc))
+        self.sensor_shape = c(tr.head_shape(self.sensor_arc)[:, self.low])
         self.Wc = c(wa.W)
         self.Wpt = c(wa.wheel_point_map())
         self.energy = np.zeros(12)
@@ -339,12 +391,14 @@ class RollingRun:
                 n, self.sub, self.dt, self.v, tr.circumference_m, KNOT_M,
                 self.p11, self.p12, self.p21, self.p22, self.b0q, self.b0v, self.b1q, self.b1v, self.omega2, self.two_zw,
                 self.q, self.qd, self.fm,
-                tr.elem_start_m, tr.elem_length_m, tr.elem_nodes, tr.rail_shapes, tr.head_height_m, self.sensor_shape,
+                tr.elem_start_m, tr.elem_length_m, tr.elem_nodes, self.rail_shapes, tr.head_height_m, self.sensor_shape,
                 self.s_arc, self.knot_idx, self.knots, self.slot, self.gq_a, self.gq_b, self.gv_a, self.gv_b,
                 self.Ad, self.Bw0, self.Bw1, self.Bd, self.X, self.F, self.Wc, self.Wpt, self.Minv,
                 self.wa.K, self.wa.C, self.wa.W, self.dvec,
                 self.patch.c_hertz, self.law.f11, self.law.f22, self.law.mu, psi, self.patch.delta_m,
                 np.ascontiguousarray(rough[:, :nsteps]), np.ascontiguousarray(r_dt),
+                self.pp11, self.pp12, self.pp21, self.pp22, self.pb0q, self.pb0v, self.pb1q, self.pb1v, self.pomega2,
+                self.ptwo_zw, self.pq, self.pqd, self.pfm, self.pknots, self.psens, self.ltab, self.mtab, self.pitch,
                 out_f, out_w, out_ab, out_wc, out_arc, out_rail, out_delta, self.energy,
             )
             t = self.t + np.arange(1, n + 1) / self.fs
@@ -394,6 +448,7 @@ class RollingRun:
         """Kinetic plus potential energy of track, wheels and Hertz springs (J), in the
         frame of the main beam (the steady spin of the wheels excluded)."""
         e = 0.5 * float(np.sum(self.qd**2 + self.omega2 * self.q**2))
+        e += 0.5 * float(np.sum(self.pqd**2 + self.pomega2 * self.pq**2))  # lumped oscillators
         nd = self.wa.n
         for k in range(N_WHEELS):
             z, zd = self.X[k, :nd], self.X[k, nd:].copy()
@@ -479,7 +534,8 @@ def simulate(inputs: RollingInputs, duration_s: float, progress=None, use_cache:
         "setup_s": setup_s,
         "wall_s": wall,
         "real_time_factor": float(t.size / run.fs / wall) if wall > 0 else None,
-        "track_modes": run.track.n_modes,
+        "track_modes": int(run.low.size),  # integrated exactly
+        "lumped_oscillators_per_wheel": int(run.pq.shape[1]),
         "track_modes_below_fmax": run.track.n_modes_total,
         "hertz": {"a_mm": run.patch.a_m * 1e3, "b_mm": run.patch.b_m * 1e3, "p0_gpa": run.patch.p0_pa / 1e9},
         "wheels": wheels,

@@ -447,11 +447,217 @@ def _fused(qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, senso
     res[19] = v11
 
 
+@njit(cache=True, fastmath=True)
+def _table_at(table, arc, circ, pitch, out):
+    """out = the lumped table (n_tab, 3, P) linearly interpolated at an arc."""
+    n = table.shape[0]
+    x = (arc % circ) / pitch
+    i = int(math.floor(x))
+    a = x - i
+    i0 = i % n
+    i1 = (i + 1) % n
+    for c in range(3):
+        r0 = table[i0, c]
+        r1 = table[i1, c]
+        o = out[c]
+        for m in range(o.size):
+            o[m] = r0[m] + a * (r1[m] - r0[m])
+
+
+@njit(cache=True, fastmath=True)
+def _add_compliance(shape, b1q, b1v, gq, gv):
+    """gq, gv += the lumped oscillators' instantaneous compliance at a knot."""
+    nm = shape.shape[1]
+    for i in range(3):
+        si = shape[i]
+        for j in range(i, 3):
+            sj = shape[j]
+            aq = 0.0
+            av = 0.0
+            for m in range(nm):
+                p = si[m] * sj[m]
+                aq += b1q[m] * p
+                av += b1v[m] * p
+            gq[i, j] += aq
+            gv[i, j] += av
+            if j != i:
+                gq[j, i] += aq
+                gv[j, i] += av
+
+
+@njit(cache=True, fastmath=True)
+def _pseudo_predict(q, qd, fm, p11, p12, p21, p22, b0q, b0v, qp, vp, sa, sb, al, out):
+    """One wheel's lumped oscillators: predicted state from (q, qd, fm) into (qp, vp) and
+    their displacement / velocity at the contact added to out (ux, uy, uz, vx, vy)."""
+    ux = 0.0
+    uy = 0.0
+    uz = 0.0
+    vx = 0.0
+    vy = 0.0
+    sa0 = sa[0]
+    sa1 = sa[1]
+    sa2 = sa[2]
+    sb0 = sb[0]
+    sb1 = sb[1]
+    sb2 = sb[2]
+    for m in range(q.size):
+        qn = p11[m] * q[m] + p12[m] * qd[m] + b0q[m] * fm[m]
+        vn = p21[m] * q[m] + p22[m] * qd[m] + b0v[m] * fm[m]
+        qp[m] = qn
+        vp[m] = vn
+        a0 = sa0[m] + al * (sb0[m] - sa0[m])
+        a1 = sa1[m] + al * (sb1[m] - sa1[m])
+        a2 = sa2[m] + al * (sb2[m] - sa2[m])
+        ux += a0 * qn
+        uy += a1 * qn
+        uz += a2 * qn
+        vx += a0 * vn
+        vy += a1 * vn
+    out[0] += ux
+    out[1] += uy
+    out[2] += uz
+    out[3] += vx
+    out[4] += vy
+
+
+@njit(cache=True, fastmath=True)
+def _pseudo_step(qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, F0, F1, F2,
+                 a, b, ma, mb, al, c, d, be, predict, q, qd, fm, res, o, nxt):
+    """One wheel's lumped oscillators through the end of a step and, if ``predict``,
+    the prediction of the next (the same algebra as :func:`_fused` for one wheel); the
+    rail sensor reads them through the interpolated readout ma + al (mb - ma).
+    Adds to res: [0:3] sensor acceleration, [3] damping power, [o:o+3] (vrx, vry, slope
+    numerator); when predicting, the next contact point's (ux, uy, uz, vx, vy) to nxt.
+    Without ``predict`` the end-of-step state is written to (q, qd, fm)."""
+    A0 = a[0]
+    A1 = a[1]
+    A2 = a[2]
+    B0 = b[0]
+    B1 = b[1]
+    B2 = b[2]
+    M0 = ma[0]
+    M1 = ma[1]
+    M2 = ma[2]
+    N0 = mb[0]
+    N1 = mb[1]
+    N2 = mb[2]
+    ra0 = 0.0
+    ra1 = 0.0
+    ra2 = 0.0
+    dmp = 0.0
+    wx = 0.0
+    wy = 0.0
+    sl = 0.0
+    if predict:
+        C0 = c[0]
+        C1 = c[1]
+        C2 = c[2]
+        D0 = d[0]
+        D1 = d[1]
+        D2 = d[2]
+        u0 = 0.0
+        u1 = 0.0
+        u2 = 0.0
+        v0 = 0.0
+        v1 = 0.0
+        for m in range(qp.size):
+            h0 = A0[m] + al * (B0[m] - A0[m])
+            h1 = A1[m] + al * (B1[m] - A1[m])
+            h2 = A2[m] + al * (B2[m] - A2[m])
+            f = -(h0 * F0 + h1 * F1 + h2 * F2)
+            qq = qp[m] + b1q[m] * f
+            v = vp[m] + b1v[m] * f
+            dmp += two_zw[m] * v * v
+            acc = f - two_zw[m] * v - omega2[m] * qq
+            ra0 += (M0[m] + al * (N0[m] - M0[m])) * acc
+            ra1 += (M1[m] + al * (N1[m] - M1[m])) * acc
+            ra2 += (M2[m] + al * (N2[m] - M2[m])) * acc
+            wx += h0 * v
+            wy += h1 * v
+            sl += (B2[m] - A2[m]) * qq
+            qn = p11[m] * qq + p12[m] * v + b0q[m] * f
+            vn = p21[m] * qq + p22[m] * v + b0v[m] * f
+            qp[m] = qn
+            vp[m] = vn
+            e0 = C0[m] + be * (D0[m] - C0[m])
+            e1 = C1[m] + be * (D1[m] - C1[m])
+            e2 = C2[m] + be * (D2[m] - C2[m])
+            u0 += e0 * qn
+            u1 += e1 * qn
+            u2 += e2 * qn
+            v0 += e0 * vn
+            v1 += e1 * vn
+        nxt[0] += u0
+        nxt[1] += u1
+        nxt[2] += u2
+        nxt[3] += v0
+        nxt[4] += v1
+    else:
+        for m in range(qp.size):
+            h0 = A0[m] + al * (B0[m] - A0[m])
+            h1 = A1[m] + al * (B1[m] - A1[m])
+            h2 = A2[m] + al * (B2[m] - A2[m])
+            f = -(h0 * F0 + h1 * F1 + h2 * F2)
+            qq = qp[m] + b1q[m] * f
+            v = vp[m] + b1v[m] * f
+            q[m] = qq
+            qd[m] = v
+            fm[m] = f
+            dmp += two_zw[m] * v * v
+            acc = f - two_zw[m] * v - omega2[m] * qq
+            ra0 += (M0[m] + al * (N0[m] - M0[m])) * acc
+            ra1 += (M1[m] + al * (N1[m] - M1[m])) * acc
+            ra2 += (M2[m] + al * (N2[m] - M2[m])) * acc
+            wx += h0 * v
+            wy += h1 * v
+            sl += (B2[m] - A2[m]) * qq
+    res[0] += ra0
+    res[1] += ra1
+    res[2] += ra2
+    res[3] += dmp
+    res[o] += wx
+    res[o + 1] += wy
+    res[o + 2] += sl
+
+
+@njit(cache=True, fastmath=True)
+def _affine(A, x, B, f, d, out):
+    """out = A x + B f + d (the wheel's state update; fastmath lets the short dot
+    products be reassociated and vectorised instead of waiting on one accumulator)."""
+    for i in range(out.size):
+        acc = d[i]
+        for j in range(x.size):
+            acc += A[i, j] * x[j]
+        for j in range(f.size):
+            acc += B[i, j] * f[j]
+        out[i] = acc
+
+
+@njit(cache=True, fastmath=True)
+def _wheel_accel(dvec, W, f, C, K, x, Minv, zdd, zacc):
+    """zacc = M^-1 (d + W f - C z' - K z) for the state x = (z, z')."""
+    nd = dvec.size
+    for j in range(nd):
+        acc = dvec[j]
+        for c in range(3):
+            acc += W[j, c] * f[c]
+        for l in range(nd):
+            acc -= C[j, l] * x[nd + l] + K[j, l] * x[l]
+        zdd[j] = acc
+    for j in range(nd):
+        mz = 0.0
+        for l in range(nd):
+            mz += Minv[j, l] * zdd[l]
+        zacc[j] = mz
+
+
 @njit(cache=True)
 def _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
-          elem_start, elem_len, elem_nodes, rail_shapes, head_h, b1q, b1v):
+          elem_start, elem_len, elem_nodes, rail_shapes, head_h, b1q, b1v,
+          pknots, psens, ltab, mtab, pitch, pb1q, pb1v):
     """Advance wheel k by one step; on passing a knot, rotate its ring of three knot
-    shapes (the slot left behind still holds the shape the step being finished uses)."""
+    shapes (the slot left behind still holds the shape the step being finished uses),
+    the exact modes' and the lumped oscillators' alike."""
     s_arc[k] += v * dt
     while s_arc[k] >= (knot_idx[k] + 1) * knot_m:
         knot_idx[k] += 1
@@ -461,6 +667,11 @@ def _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a
         nb = knots[k, (slot[k] + 1) % 3]
         knot_shape((knot_idx[k] + 1) * knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, nb)
         knot_compliance(nb, b1q, b1v, gq_b[k], gv_b[k])
+        if pb1q.size:
+            ns = (slot[k] + 1) % 3
+            _table_at(ltab, (knot_idx[k] + 1) * knot_m, circ, pitch, pknots[k, ns])
+            _table_at(mtab, (knot_idx[k] + 1) * knot_m, circ, pitch, psens[k, ns])
+            _add_compliance(pknots[k, ns], pb1q, pb1v, gq_b[k], gv_b[k])
     return (s_arc[k] - knot_idx[k] * knot_m) / knot_m
 
 
@@ -475,6 +686,9 @@ def advance(
     s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
     Ad, Bw0, Bw1, Bd, X, F, Wc, Wpt, Minv_rows, Kz, Cz, Wfull, dvec,
     c_h, f11, f22, mu, psi, d0ref, rough, rough_dt,  # psi: (n_wheels, steps) AoA, rad
+    # lumped oscillators above the split (solver_bridge.lumping), per wheel; P may be 0
+    pp11, pp12, pp21, pp22, pb0q, pb0v, pb1q, pb1v, pomega2, ptwo_zw,
+    pq, pqd, pfm, pknots, psens, ltab, mtab, pitch,
     # outputs
     out_f, out_wacc, out_abacc, out_wcacc, out_arc, out_rail, out_delta,
     energy,
@@ -505,6 +719,15 @@ def advance(
     Hq = np.empty((3, 3))
     Hv = np.empty((3, 3))
     zdd = np.empty(nd)
+    zacc = np.empty(nd)
+    # the wheel's own instantaneous compliance at the contact (constant): W^T B1
+    Hwq = np.zeros((3, 3))
+    Hwv = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            for l in range(nd):
+                Hwq[i, j] += Wc[l, i] * Bw1[l, j]
+                Hwv[i, j] += Wc[l, i] * Bw1[nd + l, j]
     al = np.empty(nw)
     al_next = np.empty(nw)
     slot_now = np.empty(nw, np.int64)
@@ -516,7 +739,8 @@ def advance(
     # the first step: move, then predict from (q, qd, fm)
     for k in range(nw):
         al[k] = _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
-                      elem_start, elem_len, elem_nodes, rail_shapes, head_h, b1q, b1v)
+                      elem_start, elem_len, elem_nodes, rail_shapes, head_h, b1q, b1v,
+                      pknots, psens, ltab, mtab, pitch, pb1q, pb1v)
     _pass1(q, qd, fm, p11, p12, p21, p22, b0q, b0v, qp, vp, knots[0, slot[0]], knots[0, (slot[0] + 1) % 3], al[0],
            phi[0:3], acc5)
     ur[0, 0] = acc5[0]
@@ -531,17 +755,26 @@ def advance(
         ur[k, 2] = acc5[2]
         vr[k, 0] = acc5[3]
         vr[k, 1] = acc5[4]
+    npm = pb1q.size
+    pqp = np.empty((nw, npm))
+    pvp = np.empty((nw, npm))
+    nxt = np.zeros(5)
+    if npm:
+        for k in range(nw):
+            for i in range(5):
+                nxt[i] = 0.0
+            _pseudo_predict(pq[k], pqd[k], pfm[k], pp11, pp12, pp21, pp22, pb0q, pb0v, pqp[k], pvp[k],
+                            pknots[k, slot[k]], pknots[k, (slot[k] + 1) % 3], al[k], nxt)
+            ur[k, 0] += nxt[0]
+            ur[k, 1] += nxt[1]
+            ur[k, 2] += nxt[2]
+            vr[k, 0] += nxt[3]
+            vr[k, 1] += nxt[4]
     for o in range(n_out):
         for ss in range(sub):
             # contacts at the end of this step
             for k in range(nw):
-                for i in range(nx):
-                    acc = Bd[i]
-                    for j in range(nx):
-                        acc += Ad[i, j] * X[k, j]
-                    for j in range(3):
-                        acc += Bw0[i, j] * F[k, j]
-                    Xp[k, i] = acc
+                _affine(Ad, X[k], Bw0, F[k], Bd, Xp[k])
                 for c in range(3):
                     uw = 0.0
                     vw = 0.0
@@ -553,15 +786,10 @@ def advance(
                 a = al[k]
                 for i in range(3):
                     for j in range(3):
-                        hq = 0.0
-                        hv = 0.0
-                        for l in range(nd):
-                            hq += Wc[l, i] * Bw1[l, j]
-                            hv += Wc[l, i] * Bw1[nd + l, j]
                         gqa = gq_a[k, i, j] + a * (gq_b[k, i, j] - gq_a[k, i, j])
                         gva = gv_a[k, i, j] + a * (gv_b[k, i, j] - gv_a[k, i, j])
-                        Hq[i, j] = hq + gqa
-                        Hv[i, j] = hv + gva
+                        Hq[i, j] = Hwq[i, j] + gqa
+                        Hv[i, j] = Hwv[i, j] + gva
                 Fk = F[k]
                 delta = solve_contact(Fk, dp, wp, Hq, Hv, rough[k, step], c_h, f11, f22, mu, psi[k, step], v, d0ref, work)
                 out_delta[k, o] = delta
@@ -586,7 +814,8 @@ def advance(
             if not last:
                 for k in range(nw):
                     al_next[k] = _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
-                                       elem_start, elem_len, elem_nodes, rail_shapes, head_h, b1q, b1v)
+                                       elem_start, elem_len, elem_nodes, rail_shapes, head_h, b1q, b1v,
+                                       pknots, psens, ltab, mtab, pitch, pb1q, pb1v)
                 k1 = 1 if nw > 1 else 0
                 _fused(qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, sensor_shape,
                        knots[0, slot_now[0]], knots[0, (slot_now[0] + 1) % 3], al[0],
@@ -594,6 +823,17 @@ def advance(
                        knots[0, slot[0]], knots[0, (slot[0] + 1) % 3], al_next[0],
                        knots[k1, slot[k1]], knots[k1, (slot[k1] + 1) % 3], al_next[k1] if nw > 1 else 0.0,
                        F, res)
+                for k in range(nw if npm else 0):
+                    for i in range(5):
+                        nxt[i] = 0.0
+                    _pseudo_step(pqp[k], pvp[k], pp11, pp12, pp21, pp22, pb0q, pb0v, pb1q, pb1v, ptwo_zw, pomega2,
+                                 F[k, 0], F[k, 1], F[k, 2],
+                                 pknots[k, slot_now[k]], pknots[k, (slot_now[k] + 1) % 3],
+                                 psens[k, slot_now[k]], psens[k, (slot_now[k] + 1) % 3], al[k],
+                                 pknots[k, slot[k]], pknots[k, (slot[k] + 1) % 3], al_next[k],
+                                 True, pq[k], pqd[k], pfm[k], res, 4 + 3 * k, nxt)
+                    for i in range(5):
+                        res[10 + 5 * k + i] += nxt[i]
                 out_rail[o, 0] = res[0]
                 out_rail[o, 1] = res[1]
                 out_rail[o, 2] = res[2]
@@ -623,6 +863,22 @@ def advance(
                     vrc[k, 0] = a0
                     vrc[k, 1] = a1
                     slope[k] = a2
+                for k in range(nw if npm else 0):
+                    for i in range(10):
+                        res[i] = 0.0
+                    _pseudo_step(pqp[k], pvp[k], pp11, pp12, pp21, pp22, pb0q, pb0v, pb1q, pb1v, ptwo_zw, pomega2,
+                                 F[k, 0], F[k, 1], F[k, 2],
+                                 pknots[k, slot_now[k]], pknots[k, (slot_now[k] + 1) % 3],
+                                 psens[k, slot_now[k]], psens[k, (slot_now[k] + 1) % 3], al[k],
+                                 pknots[k, slot_now[k]], pknots[k, (slot_now[k] + 1) % 3], al[k],
+                                 False, pq[k], pqd[k], pfm[k], res, 4, nxt)
+                    out_rail[o, 0] += res[0]
+                    out_rail[o, 1] += res[1]
+                    out_rail[o, 2] += res[2]
+                    dtrack += res[3]
+                    vrc[k, 0] += res[4]
+                    vrc[k, 1] += res[5]
+                    slope[k] += res[6]
             # energy bookkeeping (rates at the end of the step, trapezoid in time)
             p_in = 0.0
             d_w = 0.0
@@ -661,30 +917,14 @@ def advance(
             for c in range(3):
                 out_f[k, o, c] = F[k, c]
             # wheel accelerations: z'' = M^-1 (W F + d - C z' - K z)
-            for j in range(nd):
-                acc = dvec[j]
-                for c in range(3):
-                    acc += Wfull[j, c] * F[k, c]
-                for l in range(nd):
-                    acc -= Cz[j, l] * X[k, nd + l] + Kz[j, l] * X[k, l]
-                zdd[j] = acc
+            _wheel_accel(dvec, Wfull, F[k], Cz, Kz, X[k], Minv_rows, zdd, zacc)
             for c in range(3):
                 aw = 0.0
                 for j in range(nd):
-                    mz = 0.0
-                    for l in range(nd):
-                        mz += Minv_rows[j, l] * zdd[l]
-                    aw += Wpt[j, c] * mz
+                    aw += Wpt[j, c] * zacc[j]
                 out_wacc[k, o, c] = aw
-            for c in range(3):
-                mz = 0.0
-                for l in range(nd):
-                    mz += Minv_rows[c, l] * zdd[l]
-                out_abacc[k, o, c] = mz
-                mc = 0.0
-                for l in range(nd):
-                    mc += Minv_rows[3 + c, l] * zdd[l]
-                out_wcacc[k, o, c] = mc
+                out_abacc[k, o, c] = zacc[c]
+                out_wcacc[k, o, c] = zacc[3 + c]
             out_arc[k, o] = arc_now[k]
     energy[2] = work[8, 1] / max(work[8, 0], 1.0)  # mean Newton iterations per contact solve
     return step

@@ -1,0 +1,108 @@
+"""Lumped high-frequency track modes (``simulation.lump_above_hz``): the contact sees
+the same receptance as with every mode exact, the run keeps its energy balance and its
+low-frequency behaviour.
+
+The lumped oscillators are built from the same cached modal basis as the rolling tests.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.signal import welch
+
+from solver_bridge.lumping import lumped_receptance, lumped_sensor_transfer, lumped_track
+from solver_bridge.rolling import RollingRun, simulate
+from solver_bridge.track_modal import modal_track
+from solver_bridge.track_model import assemble
+from twin.config import load_config
+
+BANDS = [(100, 300), (300, 1000), (1000, 2000), (2000, 3000), (3000, 5000), (5000, 8000), (8000, 10000)]
+F_HZ = np.geomspace(100, 10000, 600)
+
+
+@pytest.fixture(scope="module")
+def split(_session_cache):
+    inp = load_config(None).rolling_inputs()
+    model = assemble(inp.track)
+    with pytest.MonkeyPatch.context() as mp:  # the session's cache, not the user's
+        mp.setenv("VTRACK_CACHE", str(_session_cache))
+        tr = modal_track(model, inp.simulation.modal_fmax_hz, inp.simulation.rail_share_min)
+        j = inp.track.layout.sensor_sleeper - 1
+        sensor_arc = float(model.mesh.rail_arc_m[int(model.mesh.rail_node_at_sleeper[j])])
+        return tr, lumped_track(tr, 1000.0, sensor_arc), sensor_arc
+
+
+def _exact(tr, sa, sb, modes):
+    w = 2 * np.pi * F_HZ[:, None]
+    den = tr.omega[modes] ** 2 - w**2 + 2j * tr.zeta[modes] * tr.omega[modes] * w
+    return np.einsum("im,fm,jm->fij", sa[:, modes], 1.0 / den, sb[:, modes])
+
+
+def _band_diff_db(a, b):
+    return np.array([10 * np.log10(np.mean(np.abs(b[(F_HZ >= lo) & (F_HZ < hi)]) ** 2)
+                                   / np.mean(np.abs(a[(F_HZ >= lo) & (F_HZ < hi)]) ** 2)) for lo, hi in BANDS])
+
+
+def test_the_contact_sees_the_exact_receptance_at_every_point_of_the_span(split):
+    tr, lt, _ = split
+    C = tr.circumference_m
+    span = C / 100
+    assert lt.n_pseudo < 0.2 * lt.n_lumped_modes  # 189 states per wheel for 1189 modes
+    every = np.arange(tr.n_modes)
+    for s in (10 * span, 10.25 * span, 10.5 * span, 57.1 * span):  # over a sleeper, quarter, mid-span, elsewhere
+        sh = tr.head_shape(s)
+        full = _exact(tr, sh, sh, every)
+        lumped = _exact(tr, sh, sh, lt.low) + lumped_receptance(lt, s, s, C, F_HZ)
+        for axis in (1, 2):  # lateral, vertical point receptance
+            d = _band_diff_db(full[:, axis, axis], lumped[:, axis, axis])
+            assert np.all(np.abs(d) < 1.5), (s, axis, d)  # measured: within 1.0 dB
+        # and the quasi-static compliance of the lumped part is that of the modes it replaces
+        hi = np.setdiff1d(every, lt.low)
+        c_exact = (sh[:, hi] / tr.omega[hi] ** 2) @ sh[:, hi].T
+        L = lt.at(lt.shapes, s, C)
+        c_lumped = (L / lt.omega**2) @ L.T
+        assert np.allclose(np.diag(c_lumped), np.diag(c_exact), rtol=0.03)
+
+
+def test_the_rail_sensor_sees_a_nearby_wheel_through_the_lumped_states(split):
+    tr, lt, sensor_arc = split
+    hi = np.setdiff1d(np.arange(tr.n_modes), lt.low)
+    ss = tr.head_shape(sensor_arc)
+    for d in (0.0, 0.06, 0.25):  # the pass-by window and two spans on
+        exact = _exact(tr, ss, tr.head_shape(sensor_arc + d), hi)
+        lumped = lumped_sensor_transfer(lt, sensor_arc + d, tr.circumference_m, F_HZ)
+        diff = _band_diff_db(exact[:, 2, 2], lumped[:, 2, 2])[2:]  # above the split
+        assert np.all(np.abs(diff) < 2.0), (d, diff)
+
+
+def _lumped_inputs(split_hz: float = 1000.0):
+    inp = load_config(None).rolling_inputs()
+    return dataclasses.replace(inp, simulation=dataclasses.replace(inp.simulation, lump_above_hz=split_hz))
+
+
+def test_a_lumped_run_closes_its_energy_balance():
+    run = RollingRun(_lumped_inputs(), energy=True)
+    assert run.pq.shape == (2, run.lumped.n_pseudo)
+    e0 = run.stored_energy()
+    run.energy[0:2] = 0.0
+    for _ in run.blocks(0.15):
+        pass
+    e_in, e_out = run.energy[0], run.energy[1]
+    assert e_in > 0
+    assert abs(e_in - e_out - (run.stored_energy() - e0)) < 0.01 * e_in
+
+
+def test_a_lumped_run_keeps_the_forces_below_the_split():
+    exact = simulate(_lumped_inputs(0.0), 0.4).arrays
+    lumped = simulate(_lumped_inputs(1000.0), 0.4).arrays
+    for k in (1, 2):
+        a, b = exact[f"w{k}_contact_force"], lumped[f"w{k}_contact_force"]
+        assert abs(b[:, 2].mean() - a[:, 2].mean()) < 0.001 * a[:, 2].mean()
+        for c in (1, 2):
+            fa, pa = welch(a[:, c] - a[:, c].mean(), 51200.0, nperseg=4096)
+            _, pb = welch(b[:, c] - b[:, c].mean(), 51200.0, nperseg=4096)
+            s = (fa >= 100) & (fa < 600)  # P2 and the sleeper-passing harmonics
+            assert abs(10 * np.log10(pb[s].sum() / pa[s].sum())) < 1.0, (k, c)
