@@ -34,7 +34,7 @@ from solver_bridge.lumping import LumpedTrack, lumped_track
 from solver_bridge.rolling_parameters import ContactParameters, OperatingCondition, Roughness, Simulation, WheelAssembly
 from solver_bridge.roughness import Profile, add_joint_dips, contact_filtered, load_profile_csv, synthetic_profile
 from solver_bridge.schema import ParameterError
-from solver_bridge.time_kernel import advance, knot_compliance, knot_shape
+from solver_bridge.time_kernel import advance, init_knots, knot_compliance
 from solver_bridge.track_modal import ModalTrack, modal_track
 from solver_bridge.track_model import assemble
 from solver_bridge.track_parameters import TrackParameters
@@ -241,16 +241,23 @@ class RollingRun:
         self.gq_b = np.zeros((N_WHEELS, 3, 3))
         self.gv_a = np.zeros((N_WHEELS, 3, 3))
         self.gv_b = np.zeros((N_WHEELS, 3, 3))
-        args = (C, tr.elem_start_m, tr.elem_length_m, tr.elem_nodes, self.rail_shapes, tr.head_height_m)
+        # the contact patch's view of the rail: point shapes at knots within +-a averaged
+        # with the Hertz weight sqrt(1 - (x/a)^2) (the filter the roughness goes through)
+        a_patch = self.patch.a_m if inputs.roughness.contact_filter else 0.0
+        self.nside = int(np.floor(a_patch / KNOT_M))
+        x = np.arange(-self.nside, self.nside + 1) * KNOT_M
+        wts = np.sqrt(np.clip(1.0 - (x / a_patch) ** 2, 0.0, None)) if a_patch > 0 else np.ones(1)
+        self.wts = c(wts / wts.sum())
+        nr = 2 * self.nside + 1
+        self.raw = np.zeros((N_WHEELS, nr, 3, nm))
+        self.praw = np.zeros((N_WHEELS, nr, 3, npm))
         for k in range(N_WHEELS):
-            knot_shape(self.knot_idx[k] * KNOT_M, *args, self.shape_a(k))
-            knot_shape((self.knot_idx[k] + 1) * KNOT_M, *args, self.shape_b(k))
+            init_knots(k, int(self.knot_idx[k]), KNOT_M, C, tr.elem_start_m, tr.elem_length_m, tr.elem_nodes,
+                       self.rail_shapes, tr.head_height_m, self.raw, self.praw, self.ltab, self.pitch, self.wts,
+                       self.nside, self.knots, self.pknots, self.psens, self.mtab)
             knot_compliance(self.shape_a(k), self.b1q, self.b1v, self.gq_a[k], self.gv_a[k])
             knot_compliance(self.shape_b(k), self.b1q, self.b1v, self.gq_b[k], self.gv_b[k])
             if npm:
-                for sl, arc in ((0, self.knot_idx[k] * KNOT_M), (1, (self.knot_idx[k] + 1) * KNOT_M)):
-                    self.pknots[k, sl] = lt.at(lt.shapes, arc, C)
-                    self.psens[k, sl] = lt.at(lt.sensor, arc, C)
                 for sl, gq, gv in ((0, self.gq_a, self.gv_a), (1, self.gq_b, self.gv_b)):
                     L = self.pknots[k, sl]
                     gq[k] += (L * self.pb1q) @ L.T
@@ -399,6 +406,7 @@ class RollingRun:
                 np.ascontiguousarray(rough[:, :nsteps]), np.ascontiguousarray(r_dt),
                 self.pp11, self.pp12, self.pp21, self.pp22, self.pb0q, self.pb0v, self.pb1q, self.pb1v, self.pomega2,
                 self.ptwo_zw, self.pq, self.pqd, self.pfm, self.pknots, self.psens, self.ltab, self.mtab, self.pitch,
+                self.raw, self.praw, self.wts, self.nside,
                 out_f, out_w, out_ab, out_wc, out_arc, out_rail, out_delta, self.energy,
             )
             t = self.t + np.arange(1, n + 1) / self.fs

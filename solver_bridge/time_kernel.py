@@ -194,6 +194,79 @@ def solve_contact(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, d0ref, wo
     return delta
 
 
+@njit(cache=True)
+def _inv3(J, out):
+    """out = J^-1 (3 x 3, by cofactors)."""
+    a, b, c = J[0, 0], J[0, 1], J[0, 2]
+    d, e, f = J[1, 0], J[1, 1], J[1, 2]
+    g, h, i = J[2, 0], J[2, 1], J[2, 2]
+    A = e * i - f * h
+    B = -(d * i - f * g)
+    C = d * h - e * g
+    inv = 1.0 / (a * A + b * B + c * C)
+    out[0, 0] = A * inv
+    out[0, 1] = (c * h - b * i) * inv
+    out[0, 2] = (b * f - c * e) * inv
+    out[1, 0] = B * inv
+    out[1, 1] = (a * i - c * g) * inv
+    out[1, 2] = (c * d - a * f) * inv
+    out[2, 0] = C * inv
+    out[2, 1] = (b * g - a * h) * inv
+    out[2, 2] = (a * e - b * d) * inv
+
+
+CHORD_RATE = 0.1  # a chord iteration must cut the residual by this much, else the Jacobian is rebuilt
+
+
+@njit(cache=True)
+def solve_contact_chord(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, d0ref, work, Jinv):
+    """F - law(F) = 0 by chord iterations with the inverse Jacobian ``Jinv`` of an
+    earlier step (it changes little from one 20 us step to the next), so an iteration
+    costs one law evaluation instead of four. The Jacobian is rebuilt by finite
+    differences when the chord stalls (a contact loss, saturation setting in) and at
+    the first call (Jinv[0, 0] == 0); same tolerance as :func:`solve_contact`."""
+    g = work[0]
+    gp = work[1]
+    R = work[2]
+    J = work[4:7]
+    work[8, 0] += 1.0
+    delta = 0.0
+    last = 1e300
+    fresh = Jinv[0, 0] == 0.0
+    it = 0
+    for it in range(40):
+        delta = contact_law(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, d0ref, g)
+        for i in range(3):
+            R[i] = F[i] - g[i]
+        res = abs(R[0]) + abs(R[1]) + abs(R[2])
+        if res < 1e-9 * (abs(F[2]) + 1.0):
+            break
+        if fresh or res > CHORD_RATE * last:
+            # rebuild the Jacobian at this iterate (finite differences, as solve_contact)
+            for j in range(3):
+                hj = 1e-6 * (abs(F[j]) + 1.0)
+                old = F[j]
+                F[j] = old + hj
+                contact_law(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, d0ref, gp)
+                F[j] = old
+                for i in range(3):
+                    J[i, j] = (1.0 if i == j else 0.0) - (gp[i] - g[i]) / hj
+            _inv3(J, Jinv)
+            fresh = False
+            work[8, 2] += 1.0  # Jacobian rebuilds (diagnostics)
+        last = res
+        d0 = Jinv[0, 0] * R[0] + Jinv[0, 1] * R[1] + Jinv[0, 2] * R[2]
+        d1 = Jinv[1, 0] * R[0] + Jinv[1, 1] * R[1] + Jinv[1, 2] * R[2]
+        d2 = Jinv[2, 0] * R[0] + Jinv[2, 1] * R[1] + Jinv[2, 2] * R[2]
+        F[0] -= d0
+        F[1] -= d1
+        F[2] -= d2
+        if F[2] < 0.0:
+            F[2] = 0.0
+    work[8, 1] += it + 1
+    return delta
+
+
 @njit(cache=True, fastmath=True)
 def _pass1(q, qd, fm, p11, p12, p21, p22, b0q, b0v, qp, vp, sa, sb, al, ph, out):
     """Predicted modal state (stored in qp, vp) fused with the first wheel's contact
@@ -651,26 +724,78 @@ def _wheel_accel(dvec, W, f, C, K, x, Minv, zdd, zacc):
         zacc[j] = mz
 
 
+@njit(cache=True, fastmath=True)
+def _patch_average(raw, centre, nside, wts, out):
+    """out = sum_j wts[j] raw[(centre + j - nside) % NR]: the shape the contact patch
+    sees at knot ``centre`` (raw knot shapes in a ring of NR = 2 nside + 1)."""
+    nr = raw.shape[0]
+    for c in range(3):
+        o = out[c]
+        for m in range(o.size):
+            o[m] = 0.0
+        for j in range(2 * nside + 1):
+            r = raw[(centre + j - nside) % nr, c]
+            w = wts[j]
+            for m in range(o.size):
+                o[m] += w * r[m]
+
+
+@njit(cache=True)
+def _raw_knot(i, k, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, raw, praw, ltab, pitch):
+    """The point (un-averaged) shapes at knot i into the rings' slot of i."""
+    nr = raw.shape[1]
+    knot_shape(i * knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, raw[k, i % nr])
+    if praw.shape[3]:
+        _table_at(ltab, i * knot_m, circ, pitch, praw[k, i % nr])
+
+
+@njit(cache=True)
+def init_knots(k, i0, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, raw, praw, ltab, pitch,
+               wts, nside, knots, pknots, psens, mtab):
+    """Knot rings of wheel k standing between knots i0 (slot 0) and i0 + 1 (slot 1)."""
+    for i in range(i0 - nside, i0 + nside + 1):
+        _raw_knot(i, k, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, raw, praw, ltab, pitch)
+    _patch_average(raw[k], i0, nside, wts, knots[k, 0])
+    _raw_knot(i0 + 1 + nside, k, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, raw, praw, ltab,
+              pitch)
+    _patch_average(raw[k], i0 + 1, nside, wts, knots[k, 1])
+    if praw.shape[3]:
+        # the lumped rings: slot 0 from a fresh fill (the raw ring has moved on)
+        for i in range(i0 - nside, i0 + nside + 1):
+            _table_at(ltab, i * knot_m, circ, pitch, praw[k, i % praw.shape[1]])
+        _patch_average(praw[k], i0, nside, wts, pknots[k, 0])
+        _table_at(ltab, (i0 + 1 + nside) * knot_m, circ, pitch, praw[k, (i0 + 1 + nside) % praw.shape[1]])
+        _patch_average(praw[k], i0 + 1, nside, wts, pknots[k, 1])
+        _table_at(mtab, i0 * knot_m, circ, pitch, psens[k, 0])
+        _table_at(mtab, (i0 + 1) * knot_m, circ, pitch, psens[k, 1])
+
+
 @njit(cache=True)
 def _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
           elem_start, elem_len, elem_nodes, rail_shapes, head_h, b1q, b1v,
-          pknots, psens, ltab, mtab, pitch, pb1q, pb1v):
+          pknots, psens, ltab, mtab, pitch, pb1q, pb1v, raw, praw, wts, nside):
     """Advance wheel k by one step; on passing a knot, rotate its ring of three knot
     shapes (the slot left behind still holds the shape the step being finished uses),
-    the exact modes' and the lumped oscillators' alike."""
+    the exact modes' and the lumped oscillators' alike. A knot's shape is the point
+    shapes averaged over the contact patch (``wts`` over +-nside knots): the patch
+    cannot follow a kink of the rail (a joint) more sharply than its own length, and
+    without it the joint impacts grow as the knots get finer."""
     s_arc[k] += v * dt
     while s_arc[k] >= (knot_idx[k] + 1) * knot_m:
         knot_idx[k] += 1
         slot[k] = (slot[k] + 1) % 3
         gq_a[k, :, :] = gq_b[k, :, :]
         gv_a[k, :, :] = gv_b[k, :, :]
+        nxt = knot_idx[k] + 1
+        _raw_knot(nxt + nside, k, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, raw, praw, ltab,
+                  pitch)
         nb = knots[k, (slot[k] + 1) % 3]
-        knot_shape((knot_idx[k] + 1) * knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, nb)
+        _patch_average(raw[k], nxt, nside, wts, nb)
         knot_compliance(nb, b1q, b1v, gq_b[k], gv_b[k])
         if pb1q.size:
             ns = (slot[k] + 1) % 3
-            _table_at(ltab, (knot_idx[k] + 1) * knot_m, circ, pitch, pknots[k, ns])
-            _table_at(mtab, (knot_idx[k] + 1) * knot_m, circ, pitch, psens[k, ns])
+            _patch_average(praw[k], nxt, nside, wts, pknots[k, ns])
+            _table_at(mtab, nxt * knot_m, circ, pitch, psens[k, ns])
             _add_compliance(pknots[k, ns], pb1q, pb1v, gq_b[k], gv_b[k])
     return (s_arc[k] - knot_idx[k] * knot_m) / knot_m
 
@@ -689,6 +814,8 @@ def advance(
     # lumped oscillators above the split (solver_bridge.lumping), per wheel; P may be 0
     pp11, pp12, pp21, pp22, pb0q, pb0v, pb1q, pb1v, pomega2, ptwo_zw,
     pq, pqd, pfm, pknots, psens, ltab, mtab, pitch,
+    # raw (point) knot shapes in rings of 2 nside + 1 and the patch weights
+    raw, praw, wts, nside,
     # outputs
     out_f, out_wacc, out_abacc, out_wcacc, out_arc, out_rail, out_delta,
     energy,
@@ -713,6 +840,8 @@ def advance(
     acc5 = np.empty(5)
     res = np.zeros(20)
     work = np.zeros((9, 3))
+    Jinv = np.zeros((nw, 3, 3))  # each contact's inverse Jacobian, carried from step to step
+    Fprev = F.copy()  # the force one step back (a block starts from a constant guess)
     Xp = np.empty((nw, nx))
     dp = np.empty(3)
     wp = np.empty(3)
@@ -740,7 +869,7 @@ def advance(
     for k in range(nw):
         al[k] = _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
                       elem_start, elem_len, elem_nodes, rail_shapes, head_h, b1q, b1v,
-                      pknots, psens, ltab, mtab, pitch, pb1q, pb1v)
+                      pknots, psens, ltab, mtab, pitch, pb1q, pb1v, raw, praw, wts, nside)
     _pass1(q, qd, fm, p11, p12, p21, p22, b0q, b0v, qp, vp, knots[0, slot[0]], knots[0, (slot[0] + 1) % 3], al[0],
            phi[0:3], acc5)
     ur[0, 0] = acc5[0]
@@ -791,7 +920,12 @@ def advance(
                         Hq[i, j] = Hwq[i, j] + gqa
                         Hv[i, j] = Hwv[i, j] + gva
                 Fk = F[k]
-                delta = solve_contact(Fk, dp, wp, Hq, Hv, rough[k, step], c_h, f11, f22, mu, psi[k, step], v, d0ref, work)
+                for i in range(3):  # start from the force extrapolated from the last two steps
+                    fo = Fk[i]
+                    Fk[i] = 2.0 * fo - Fprev[k, i]
+                    Fprev[k, i] = fo
+                delta = solve_contact_chord(Fk, dp, wp, Hq, Hv, rough[k, step], c_h, f11, f22, mu, psi[k, step], v, d0ref,
+                                            work, Jinv[k])
                 out_delta[k, o] = delta
                 for i in range(nx):
                     acc = Xp[k, i]
@@ -815,7 +949,7 @@ def advance(
                 for k in range(nw):
                     al_next[k] = _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
                                        elem_start, elem_len, elem_nodes, rail_shapes, head_h, b1q, b1v,
-                                       pknots, psens, ltab, mtab, pitch, pb1q, pb1v)
+                                       pknots, psens, ltab, mtab, pitch, pb1q, pb1v, raw, praw, wts, nside)
                 k1 = 1 if nw > 1 else 0
                 _fused(qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, sensor_shape,
                        knots[0, slot_now[0]], knots[0, (slot_now[0] + 1) % 3], al[0],
@@ -926,5 +1060,6 @@ def advance(
                 out_abacc[k, o, c] = zacc[c]
                 out_wcacc[k, o, c] = zacc[3 + c]
             out_arc[k, o] = arc_now[k]
-    energy[2] = work[8, 1] / max(work[8, 0], 1.0)  # mean Newton iterations per contact solve
+    energy[2] = work[8, 1] / max(work[8, 0], 1.0)  # mean iterations per contact solve
+    energy[3] = work[8, 2] / max(work[8, 0], 1.0)  # Jacobian rebuilds per contact solve
     return step

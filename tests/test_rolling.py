@@ -182,3 +182,32 @@ def test_bad_roughness_file_exits_2(tmp_path, kind):
     assert r.returncode == 2, r.stderr
     assert "rough.csv" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert ("NaN" in r.stderr) if kind == "nan" else ("covers" in r.stderr)
+
+
+def _smooth_joint_force(knot_m, monkeypatch, contact_filter=True):
+    """Vertical force of wheel 1 over 0.6 s on a rail and wheel without roughness (it
+    passes the joint at 1.42 m): what is left comes from the track's own structure."""
+    import solver_bridge.rolling as rolling
+
+    monkeypatch.setattr(rolling, "KNOT_M", knot_m)
+    run = RollingRun(_cfg(roughness={"contact_filter": contact_filter, "joint_dip_m": 0.0}).rolling_inputs())
+    run.rail_profile.height_m[:] = 0.0
+    for p in run.wheel_profiles:
+        p.height_m[:] = 0.0
+    return np.concatenate([b.contact_force_n[0, :, 2] for b in run.blocks(0.6)])
+
+
+def test_joint_impacts_converge_with_the_knot_spacing_through_the_patch(monkeypatch):
+    # a point contact over the kink of the rail at a joint gives impacts that grow as the
+    # shape knots get finer (measured 5-10 kHz: 11 / 26 / 31 dB at 1 / 0.5 / 0.25 mm);
+    # averaged over the contact patch, as the roughness is, they stay bounded
+    # (-1 / 4 / -1 dB) and the bands below 5 kHz agree to about 3 dB
+    patch = [_smooth_joint_force(k, monkeypatch) for k in (5e-4, 2.5e-4)]
+    point = [_smooth_joint_force(k, monkeypatch, contact_filter=False) for k in (5e-4, 2.5e-4)]
+    for lo, hi in ((1000, 2000), (2000, 5000)):
+        d_patch = _band_db(patch[1], FS, lo, hi) - _band_db(patch[0], FS, lo, hi)
+        assert abs(d_patch) < 4.0, (lo, hi, d_patch)
+    d_point = _band_db(point[1], FS, 5000, 10000) - _band_db(point[0], FS, 5000, 10000)
+    assert d_point > 4.0, d_point  # the point contact has not converged
+    for x in patch:
+        assert _band_db(x, FS, 5000, 10000) < _band_db(point[1], FS, 5000, 10000) - 20.0
