@@ -19,7 +19,12 @@ metres away, where the level is 10-20 dB lower, the lumping loses the propagatio
 and the bands are only right to a few dB.
 
 What the lumping drops: the coupling of the two wheels through modes above the split
-(half a ring apart; the global, exact modes below the split carry it).
+(half a ring apart; the global, exact modes below the split carry it), and what a rail
+joint does to the modes above it: the lumped shapes assume the rail on both sides of
+the wheel is one (L(s) L(s')^T for s, s' a patch apart), while across a joint the
+exact modes are nearly independent, so the wheel crossing a joint excites them far
+more (measured: Fz 2-5 kHz about 9 dB low in a nominal run, all of it at the joints).
+Two banks of lumped states per wheel, swapped at each joint, would be the next step.
 
 Tables of L (``shapes``) and M (``sensor``) are tabulated every ``pitch_m`` round the
 ring and interpolated linearly (the shapes vary over a wavelength, 0.1 m and more).
