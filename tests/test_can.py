@@ -161,7 +161,10 @@ def test_live_source_sends_the_frames_of_the_running_twin(netns, tmp_path, _sess
                            "udp_multicast", "--channel", GROUP, "--rate", str(rate), "--log", str(log), "--json"],
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
     rec = tmp_path / "run.mcap"
-    run = subprocess.run([*netns, *VTRACK, "run", "--duration", "1.5", "--rig", "cantest", "--record", str(rec), "--json"],
+    # the twin at the rig's pace, as a DAQ under test sees it (unpaced, it bursts ahead of the
+    # bus and a loaded machine drops live blocks - the emulator then reports gaps, rightly)
+    run = subprocess.run([*netns, *VTRACK, "run", "--duration", "1.5", "--realtime", "--rig", "cantest", "--record",
+                          str(rec), "--json"],
                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=300)
     assert run.returncode == 0, run.stderr
     out, err = tx.communicate(timeout=120)

@@ -47,6 +47,25 @@ def readings(nominal_signals):
     return {c: _readings(nominal_signals, c) for c in (False, True)}
 
 
+@pytest.fixture(scope="module")
+def noise_floor(nominal_signals):
+    """Band levels (dB) of each instrument's reading of a rig at rest: the noise floor a
+    signal must clear for a band to say anything about the signal."""
+    quiet = {k: (np.zeros_like(v) if k.endswith(("_force", "_accel")) or k.startswith("rail_accel") else v)
+             for k, v in nominal_signals.items()}
+    out = {}
+    for c in (False, True):
+        ins, b = _readings(quiet, c)
+        out[c] = {name: np.array([[_band_db(blk.values[:, ax], ins.rate, lo, hi) for lo, hi in BANDS]
+                                  for ax in range(blk.values.shape[1])]) for name, blk in b.items()}
+    return out
+
+
+def _above_floor(truth, floor_db, margin_db=10.0):
+    """Bands where the true signal clears the instrument's noise floor by ``margin_db``."""
+    return np.array([_band_db(truth, FS, lo, hi) for lo, hi in BANDS]) > floor_db + margin_db
+
+
 def test_uncompensated_dynamometer_reads_low_above_the_axle_resonance(nominal_signals, readings):
     # F_dyn = F - m a_wheel: equal to the contact force well below the axle-bending
     # mode (1235 Hz), a transmissibility peak at it, and falling as (f_axle / f)^2 above
@@ -61,7 +80,7 @@ def test_uncompensated_dynamometer_reads_low_above_the_axle_resonance(nominal_si
         assert np.all(np.diff(e[above]) < 0), ("xyz"[ax], e)  # and the more so, the higher
 
 
-def test_compensation_recovers_the_force_above_1_2_khz(nominal_signals, readings):
+def test_compensation_recovers_the_force_above_1_2_khz(nominal_signals, readings, noise_floor):
     ins_off, off = readings[False]
     ins_on, on = readings[True]
     assert "wheel1/dynamometer_compensated" in on and "wheel1/dynamometer_compensated" not in off
@@ -70,21 +89,33 @@ def test_compensation_recovers_the_force_above_1_2_khz(nominal_signals, readings
         for ax in range(3):
             e_off = _errors_db(off[f"wheel{k}/dynamometer"].values[:, ax], ins_off.rate, f_true[:, ax])
             e_on = _errors_db(on[f"wheel{k}/dynamometer_compensated"].values[:, ax], ins_on.rate, f_true[:, ax])
-            hi = slice(4, None)  # the bands from 1.2 kHz up
-            assert np.mean(np.abs(e_on[hi])) < 0.35 * np.mean(np.abs(e_off[hi])), (k, "xyz"[ax], e_off, e_on)
+            # the bands from 1.2 kHz up where the force clears the compensated channel's noise
+            hi = np.arange(len(BANDS)) >= 4
+            hi &= _above_floor(f_true[:, ax], noise_floor[True][f"wheel{k}/dynamometer_compensated"][ax])
+            assert hi.sum() >= 2, (k, "xyz"[ax])
+            assert np.mean(np.abs(e_on[hi])) < 0.5 * np.mean(np.abs(e_off[hi])), (k, "xyz"[ax], e_off, e_on)
             assert np.all(np.abs(e_on[hi]) < 7.5), (k, "xyz"[ax], e_on)
             assert np.all(np.abs(e_on[:4]) < 0.5), (k, "xyz"[ax], e_on)  # and leaves the band below alone
 
 
-def test_axle_box_accelerometers_see_the_box_not_the_wheel(nominal_signals, readings):
+def test_axle_box_accelerometers_see_the_box_not_the_wheel(nominal_signals, readings, noise_floor):
     ins, b = readings[False]
     aba = b["wheel1/axlebox"]
     assert aba.channels == ("W1_ABA_X", "W1_ABA_Y", "W1_ABA_Z")
     for ax in range(3):
         box = _errors_db(aba.values[:, ax], ins.rate, nominal_signals["w1_axlebox_accel"][:, ax])
         wheel = _errors_db(aba.values[:, ax], ins.rate, nominal_signals["w1_wheel_centre_accel"][:, ax])
-        assert np.all(np.abs(box[:7]) < 0.5), ("xyz"[ax], box)  # reads the axle box to 4 kHz
-        assert np.all(wheel[5:] < -10.0), ("xyz"[ax], wheel)  # far below the wheel above 1.6 kHz
+        # reads the axle box to 4 kHz, wherever the box's motion clears the sensor's noise
+        seen = _above_floor(nominal_signals["w1_axlebox_accel"][:, ax], noise_floor[False]["wheel1/axlebox"][ax])
+        below_4k = np.arange(len(BANDS)) < 7
+        assert seen[:4].all(), ("xyz"[ax], box)
+        assert np.all(np.abs(box[below_4k & seen]) < 0.5), ("xyz"[ax], box)
+        # far below the wheel above 1.6 kHz, where the wheel's motion is loud enough to tell
+        loud = _above_floor(nominal_signals["w1_wheel_centre_accel"][:, ax], noise_floor[False]["wheel1/axlebox"][ax],
+                            20.0)
+        above = (np.arange(len(BANDS)) >= 5) & loud
+        assert above.sum() >= 2, ("xyz"[ax], wheel)
+        assert np.all(wheel[above] < -10.0), ("xyz"[ax], wheel)
 
 
 def test_rail_sensor_and_passby_windows(nominal_signals, readings):

@@ -16,8 +16,8 @@ Congestion control per stream: the solver's state stream and the recorder are
 ``DROP`` at ``DATA`` priority, so a slow subscriber loses samples, not the twin's pace
 (viewers should subscribe with a ``RingChannel``, keeping only the newest).
 
-Shared memory is off (see :func:`config_dict`): its lazy set-up stalled a put by
-6-13 ms once per session, more than the replay's 1 ms timing budget.
+Shared memory stays on except for the replay (see :func:`config_dict`): zenoh's lazy
+set-up stalls one put by 6-13 ms per session, more than the replay's 1 ms budget.
 
 Network exposure with authentication (zenoh's own mechanisms): see ``secure_config``.
 """
@@ -34,10 +34,19 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 def config_dict(mode: str = "client", listen: Sequence[str] = (), connect: Sequence[str] = (),
                 user: str | None = None, password: str | None = None,
-                credentials_file: str | Path | None = None) -> dict[str, Any]:
+                credentials_file: str | Path | None = None, shared_memory: bool = True) -> dict[str, Any]:
     """A zenoh configuration (JSON5 dict). ``credentials_file`` (lines ``user:password``)
     makes this session require user/password authentication from whoever connects;
-    ``user``/``password`` are what this session presents."""
+    ``user``/``password`` are what this session presents.
+
+    ``shared_memory=False`` is for a publisher whose timing matters more than its
+    throughput (``vtrack replay``): zenoh 1.x sets its shared-memory transport up lazily,
+    inside the put of a payload above 3 KB that follows the first one - 6-13 ms in that
+    put (a 16 MB segment mlock-ed, watchdog threads started; seen with strace), one late
+    block per session; its "init" mode leaves part of that in the first puts. Off, the
+    blocks go through TCP even on one machine, which is slower to drain: a subscriber
+    whose callback waits for the GIL then backs the link up, and DROP streams lose
+    blocks (the live CAN emulator lost 3 in a 1.5 s run), so the live twin keeps it."""
     if mode not in ("peer", "client", "router"):
         raise ValueError(f"zenoh mode must be peer, client or router, got {mode!r}")
     conf: dict[str, Any] = {
@@ -60,21 +69,18 @@ def config_dict(mode: str = "client", listen: Sequence[str] = (), connect: Seque
     conf["transport"] = {"link": {"tx": {"queue": {
         "congestion_control": {"drop": {"wait_before_drop": 100, "max_wait_before_drop_fragments": 1000}},
         "size": {"data": 16}}}}}
-    # zenoh 1.x sets up its shared-memory transport lazily, inside the first put of a
-    # payload above 3 KB that follows the first one: 6-13 ms in that put (a 16 MB segment
-    # mlock-ed, watchdog threads started), measured with strace. A replay or a live run
-    # would show it as one late block per session. Off: every link here is TCP anyway.
-    conf["transport"]["shared_memory"] = {"enabled": False}
+    if not shared_memory:
+        conf["transport"]["shared_memory"] = {"enabled": False}
     if usrpwd:
         conf["transport"]["auth"] = {"usrpwd": usrpwd}
     return conf
 
 
-def open_session(mode: str = "client", listen: Sequence[str] = (), connect: Sequence[str] = (), **auth: Any):  # noqa: ANN201
-    """Open a zenoh session with :func:`config_dict` settings."""
+def open_session(mode: str = "client", listen: Sequence[str] = (), connect: Sequence[str] = (), **opts: Any):  # noqa: ANN201
+    """Open a zenoh session with :func:`config_dict` settings (``opts``: its keywords)."""
     import zenoh
 
-    return zenoh.open(zenoh.Config.from_json5(json.dumps(config_dict(mode, listen, connect, **auth))))
+    return zenoh.open(zenoh.Config.from_json5(json.dumps(config_dict(mode, listen, connect, **opts))))
 
 
 def instrument_key(rig: str, run: str, instrument: str) -> str:

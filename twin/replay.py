@@ -35,7 +35,9 @@ def replay(path: Path, speed: float = 1.0, loop: bool = False, rig: str | None =
     rec.close()
     if not msgs:
         raise RecordingError(f"{path}: no messages to replay")
-    session = open_session("client", connect=connect) if connect else open_session("router", listen=listen or [DEFAULT_ENDPOINT])
+    # no shared memory: its lazy set-up would hold one put 6-13 ms (twin.bus.config_dict)
+    session = (open_session("client", connect=connect, shared_memory=False) if connect
+               else open_session("router", listen=listen or [DEFAULT_ENDPOINT], shared_memory=False))
     pubs: dict[str, Any] = {}
     for topic, _lt, _d in msgs:
         if topic not in pubs:
