@@ -255,13 +255,9 @@ class RollingRun:
             init_knots(k, int(self.knot_idx[k]), KNOT_M, C, tr.elem_start_m, tr.elem_length_m, tr.elem_nodes,
                        self.rail_shapes, tr.head_height_m, self.raw, self.praw, self.ltab, self.pitch, self.wts,
                        self.nside, self.knots, self.pknots, self.psens, self.mtab)
-            knot_compliance(self.shape_a(k), self.b1q, self.b1v, self.gq_a[k], self.gv_a[k])
-            knot_compliance(self.shape_b(k), self.b1q, self.b1v, self.gq_b[k], self.gv_b[k])
-            if npm:
-                for sl, gq, gv in ((0, self.gq_a, self.gv_a), (1, self.gq_b, self.gv_b)):
-                    L = self.pknots[k, sl]
-                    gq[k] += (L * self.pb1q) @ L.T
-                    gv[k] += (L * self.pb1v) @ L.T
+            for sl, gq, gv in ((0, self.gq_a, self.gv_a), (1, self.gq_b, self.gv_b)):
+                knot_compliance(self.knots[k, sl], self.b1q, self.b1v, gq[k], gv[k], False)
+                knot_compliance(self.pknots[k, sl], self.pb1q, self.pb1v, gq[k], gv[k], True)
         # the static start sits at knot-interpolated shapes; re-solve the track statics
         # with exactly the kernel's interpolation so the start is an equilibrium of it
         phis = [self._interp_shape(k) for k in range(N_WHEELS)]

@@ -90,8 +90,9 @@ def _combine_rows(w, ra, rb, out):
 
 
 @njit(cache=True, fastmath=True)
-def knot_compliance(shape, b1q, b1v, gq, gv):
-    """Instantaneous compliance of the track at a knot: G = sum_m B1_m phi phi^T."""
+def knot_compliance(shape, b1q, b1v, gq, gv, accumulate):
+    """Instantaneous compliance of the track at a knot: G = sum_m B1_m phi phi^T (added
+    to gq, gv when ``accumulate``: the lumped oscillators on top of the exact modes)."""
     nm = shape.shape[1]
     for i in range(3):
         si = shape[i]
@@ -103,6 +104,9 @@ def knot_compliance(shape, b1q, b1v, gq, gv):
                 p = si[m] * sj[m]
                 aq += b1q[m] * p
                 av += b1v[m] * p
+            if accumulate:
+                aq += gq[i, j]
+                av += gv[i, j]
             gq[i, j] = aq
             gv[i, j] = av
             gq[j, i] = aq
@@ -144,57 +148,6 @@ def contact_law(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, d0ref, out)
 
 
 @njit(cache=True)
-def _solve3(J, R, out):
-    """out = J^-1 R for a 3 x 3 system (Cramer's rule; J is close to identity here)."""
-    a, b, c = J[0, 0], J[0, 1], J[0, 2]
-    d, e, f = J[1, 0], J[1, 1], J[1, 2]
-    g, h, i = J[2, 0], J[2, 1], J[2, 2]
-    A = e * i - f * h
-    B = -(d * i - f * g)
-    C = d * h - e * g
-    det = a * A + b * B + c * C
-    inv = 1.0 / det
-    out[0] = (A * R[0] + (c * h - b * i) * R[1] + (b * f - c * e) * R[2]) * inv
-    out[1] = (B * R[0] + (a * i - c * g) * R[1] + (c * d - a * f) * R[2]) * inv
-    out[2] = (C * R[0] + (b * g - a * h) * R[1] + (a * e - b * d) * R[2]) * inv
-
-
-@njit(cache=True)
-def solve_contact(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, d0ref, work):
-    """Newton on F - law(F) = 0 (finite-difference Jacobian, 3 x 3); ``work`` is a
-    (6, 3) scratch array so the step allocates nothing."""
-    g = work[0]
-    gp = work[1]
-    R = work[2]
-    dF = work[3]
-    J = work[4:7]
-    work[8, 0] += 1.0
-    delta = 0.0
-    for it in range(30):
-        delta = contact_law(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, d0ref, g)
-        for i in range(3):
-            R[i] = F[i] - g[i]
-        scale = abs(F[2]) + 1.0
-        if abs(R[0]) + abs(R[1]) + abs(R[2]) < 1e-9 * scale:
-            break
-        for j in range(3):
-            hj = 1e-6 * (abs(F[j]) + 1.0)
-            old = F[j]
-            F[j] = old + hj
-            contact_law(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, d0ref, gp)
-            F[j] = old
-            for i in range(3):
-                J[i, j] = (1.0 if i == j else 0.0) - (gp[i] - g[i]) / hj
-        _solve3(J, R, dF)
-        for i in range(3):
-            F[i] -= dF[i]
-        if F[2] < 0.0:
-            F[2] = 0.0
-    work[8, 1] += it + 1  # Newton iterations (diagnostics)
-    return delta
-
-
-@njit(cache=True)
 def _inv3(J, out):
     """out = J^-1 (3 x 3, by cofactors)."""
     a, b, c = J[0, 0], J[0, 1], J[0, 2]
@@ -224,7 +177,8 @@ def solve_contact_chord(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, d0r
     earlier step (it changes little from one 20 us step to the next), so an iteration
     costs one law evaluation instead of four. The Jacobian is rebuilt by finite
     differences when the chord stalls (a contact loss, saturation setting in) and at
-    the first call (Jinv[0, 0] == 0); same tolerance as :func:`solve_contact`."""
+    the first call (Jinv[0, 0] == 0). ``work`` is a (9, 3) scratch array (rows 8: counters),
+    so the step allocates nothing."""
     g = work[0]
     gp = work[1]
     R = work[2]
@@ -242,7 +196,7 @@ def solve_contact_chord(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, d0r
         if res < 1e-9 * (abs(F[2]) + 1.0):
             break
         if fresh or res > CHORD_RATE * last:
-            # rebuild the Jacobian at this iterate (finite differences, as solve_contact)
+            # rebuild the Jacobian at this iterate (finite differences)
             for j in range(3):
                 hj = 1e-6 * (abs(F[j]) + 1.0)
                 old = F[j]
@@ -538,62 +492,6 @@ def _table_at(table, arc, circ, pitch, out):
 
 
 @njit(cache=True, fastmath=True)
-def _add_compliance(shape, b1q, b1v, gq, gv):
-    """gq, gv += the lumped oscillators' instantaneous compliance at a knot."""
-    nm = shape.shape[1]
-    for i in range(3):
-        si = shape[i]
-        for j in range(i, 3):
-            sj = shape[j]
-            aq = 0.0
-            av = 0.0
-            for m in range(nm):
-                p = si[m] * sj[m]
-                aq += b1q[m] * p
-                av += b1v[m] * p
-            gq[i, j] += aq
-            gv[i, j] += av
-            if j != i:
-                gq[j, i] += aq
-                gv[j, i] += av
-
-
-@njit(cache=True, fastmath=True)
-def _pseudo_predict(q, qd, fm, p11, p12, p21, p22, b0q, b0v, qp, vp, sa, sb, al, out):
-    """One wheel's lumped oscillators: predicted state from (q, qd, fm) into (qp, vp) and
-    their displacement / velocity at the contact added to out (ux, uy, uz, vx, vy)."""
-    ux = 0.0
-    uy = 0.0
-    uz = 0.0
-    vx = 0.0
-    vy = 0.0
-    sa0 = sa[0]
-    sa1 = sa[1]
-    sa2 = sa[2]
-    sb0 = sb[0]
-    sb1 = sb[1]
-    sb2 = sb[2]
-    for m in range(q.size):
-        qn = p11[m] * q[m] + p12[m] * qd[m] + b0q[m] * fm[m]
-        vn = p21[m] * q[m] + p22[m] * qd[m] + b0v[m] * fm[m]
-        qp[m] = qn
-        vp[m] = vn
-        a0 = sa0[m] + al * (sb0[m] - sa0[m])
-        a1 = sa1[m] + al * (sb1[m] - sa1[m])
-        a2 = sa2[m] + al * (sb2[m] - sa2[m])
-        ux += a0 * qn
-        uy += a1 * qn
-        uz += a2 * qn
-        vx += a0 * vn
-        vy += a1 * vn
-    out[0] += ux
-    out[1] += uy
-    out[2] += uz
-    out[3] += vx
-    out[4] += vy
-
-
-@njit(cache=True, fastmath=True)
 def _pseudo_step(qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, F0, F1, F2,
                  a, b, ma, mb, al, c, d, be, predict, q, qd, fm, res, o, nxt):
     """One wheel's lumped oscillators through the end of a step and, if ``predict``,
@@ -756,16 +654,12 @@ def init_knots(k, i0, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shape
     for i in range(i0 - nside, i0 + nside + 1):
         _raw_knot(i, k, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, raw, praw, ltab, pitch)
     _patch_average(raw[k], i0, nside, wts, knots[k, 0])
+    _patch_average(praw[k], i0, nside, wts, pknots[k, 0])
     _raw_knot(i0 + 1 + nside, k, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, raw, praw, ltab,
               pitch)
     _patch_average(raw[k], i0 + 1, nside, wts, knots[k, 1])
+    _patch_average(praw[k], i0 + 1, nside, wts, pknots[k, 1])
     if praw.shape[3]:
-        # the lumped rings: slot 0 from a fresh fill (the raw ring has moved on)
-        for i in range(i0 - nside, i0 + nside + 1):
-            _table_at(ltab, i * knot_m, circ, pitch, praw[k, i % praw.shape[1]])
-        _patch_average(praw[k], i0, nside, wts, pknots[k, 0])
-        _table_at(ltab, (i0 + 1 + nside) * knot_m, circ, pitch, praw[k, (i0 + 1 + nside) % praw.shape[1]])
-        _patch_average(praw[k], i0 + 1, nside, wts, pknots[k, 1])
         _table_at(mtab, i0 * knot_m, circ, pitch, psens[k, 0])
         _table_at(mtab, (i0 + 1) * knot_m, circ, pitch, psens[k, 1])
 
@@ -791,12 +685,12 @@ def _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a
                   pitch)
         nb = knots[k, (slot[k] + 1) % 3]
         _patch_average(raw[k], nxt, nside, wts, nb)
-        knot_compliance(nb, b1q, b1v, gq_b[k], gv_b[k])
+        knot_compliance(nb, b1q, b1v, gq_b[k], gv_b[k], False)
         if pb1q.size:
             ns = (slot[k] + 1) % 3
             _patch_average(praw[k], nxt, nside, wts, pknots[k, ns])
             _table_at(mtab, nxt * knot_m, circ, pitch, psens[k, ns])
-            _add_compliance(pknots[k, ns], pb1q, pb1v, gq_b[k], gv_b[k])
+            knot_compliance(pknots[k, ns], pb1q, pb1v, gq_b[k], gv_b[k], True)
     return (s_arc[k] - knot_idx[k] * knot_m) / knot_m
 
 
@@ -889,11 +783,10 @@ def advance(
     pvp = np.empty((nw, npm))
     nxt = np.zeros(5)
     if npm:
+        pph = np.empty((3, npm))  # scratch: the interpolated shapes _pass1 also writes
         for k in range(nw):
-            for i in range(5):
-                nxt[i] = 0.0
-            _pseudo_predict(pq[k], pqd[k], pfm[k], pp11, pp12, pp21, pp22, pb0q, pb0v, pqp[k], pvp[k],
-                            pknots[k, slot[k]], pknots[k, (slot[k] + 1) % 3], al[k], nxt)
+            _pass1(pq[k], pqd[k], pfm[k], pp11, pp12, pp21, pp22, pb0q, pb0v, pqp[k], pvp[k],
+                   pknots[k, slot[k]], pknots[k, (slot[k] + 1) % 3], al[k], pph, nxt)
             ur[k, 0] += nxt[0]
             ur[k, 1] += nxt[1]
             ur[k, 2] += nxt[2]
