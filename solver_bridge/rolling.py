@@ -34,7 +34,7 @@ from solver_bridge.lumping import LumpedTrack, lumped_track
 from solver_bridge.rolling_parameters import ContactParameters, OperatingCondition, Roughness, Simulation, WheelAssembly
 from solver_bridge.roughness import Profile, add_joint_dips, contact_filtered, load_profile_csv, synthetic_profile
 from solver_bridge.schema import ParameterError
-from solver_bridge.time_kernel import advance, init_knots, knot_compliance
+from solver_bridge.time_kernel import advance, compliance_table, init_knots, knot_compliance
 from solver_bridge.track_modal import ModalTrack, modal_track
 from solver_bridge.track_model import assemble
 from solver_bridge.track_parameters import TrackParameters
@@ -132,11 +132,15 @@ class RollingRun:
         self.sub = sim.steps_per_sample
         self.dt = 1.0 / (self.fs * self.sub)
         self.v = cond.speed_m_per_s
-        if self.v * self.dt >= KNOT_M:
+        # knots divide the ring evenly (knot i and i + n_knots are one place), so the
+        # per-knot compliance can be tabulated once for the ring
+        self.n_knots = max(int(round(tr.circumference_m / KNOT_M)), 1)
+        self.knot_m = tr.circumference_m / self.n_knots
+        if self.v * self.dt >= self.knot_m:
             raise ParameterError(
                 "simulation.steps_per_sample",
                 f"a step of {self.dt * 1e6:.1f} us moves the wheel {self.v * self.dt * 1e3:.3f} mm, more than the "
-                f"{KNOT_M * 1e3:g} mm shape knots: raise output_rate_hz or steps_per_sample")
+                f"{self.knot_m * 1e3:.3g} mm shape knots: raise output_rate_hz or steps_per_sample")
         # rail sensor: head of the rail above the sensor sleeper
         j = inputs.track.layout.sensor_sleeper - 1
         node = int(model.mesh.rail_node_at_sleeper[j])
@@ -233,7 +237,7 @@ class RollingRun:
         self.F = np.tile(self.F0, (N_WHEELS, 1))
         # knots
         self.s_arc = self.s0.copy()
-        self.knot_idx = np.floor(self.s0 / KNOT_M).astype(np.int64)
+        self.knot_idx = np.floor(self.s0 / self.knot_m).astype(np.int64)
         # each wheel's ring of three knot shapes (behind, ahead, and the one being left)
         self.knots = np.zeros((N_WHEELS, 3, 3, nm))
         self.slot = np.zeros(N_WHEELS, dtype=np.int64)
@@ -244,16 +248,20 @@ class RollingRun:
         # the contact patch's view of the rail: point shapes at knots within +-a averaged
         # with the Hertz weight sqrt(1 - (x/a)^2) (the filter the roughness goes through)
         a_patch = self.patch.a_m if inputs.roughness.contact_filter else 0.0
-        self.nside = int(np.floor(a_patch / KNOT_M))
-        x = np.arange(-self.nside, self.nside + 1) * KNOT_M
+        self.nside = int(np.floor(a_patch / self.knot_m))
+        x = np.arange(-self.nside, self.nside + 1) * self.knot_m
         wts = np.sqrt(np.clip(1.0 - (x / a_patch) ** 2, 0.0, None)) if a_patch > 0 else np.ones(1)
         self.wts = c(wts / wts.sum())
         nr = 2 * self.nside + 1
-        self.raw = np.zeros((N_WHEELS, nr, 3, nm))
         self.praw = np.zeros((N_WHEELS, nr, 3, npm))
+        self.gq_tab = np.zeros((self.n_knots, 3, 3))
+        self.gv_tab = np.zeros((self.n_knots, 3, 3))
+        compliance_table(self.n_knots, self.knot_m, C, tr.elem_start_m, tr.elem_length_m, tr.elem_nodes,
+                         self.rail_shapes, tr.head_height_m, self.wts, self.nside, self.b1q, self.b1v,
+                         self.gq_tab, self.gv_tab)
         for k in range(N_WHEELS):
-            init_knots(k, int(self.knot_idx[k]), KNOT_M, C, tr.elem_start_m, tr.elem_length_m, tr.elem_nodes,
-                       self.rail_shapes, tr.head_height_m, self.raw, self.praw, self.ltab, self.pitch, self.wts,
+            init_knots(k, int(self.knot_idx[k]), self.knot_m, C, tr.elem_start_m, tr.elem_length_m, tr.elem_nodes,
+                       self.rail_shapes, tr.head_height_m, self.praw, self.ltab, self.pitch, self.wts,
                        self.nside, self.knots, self.pknots, self.psens, self.mtab)
             for sl, gq, gv in ((0, self.gq_a, self.gv_a), (1, self.gq_b, self.gv_b)):
                 knot_compliance(self.knots[k, sl], self.b1q, self.b1v, gq[k], gv[k], False)
@@ -266,7 +274,7 @@ class RollingRun:
         self.fm = c(f_modal)
         u_lumped = np.zeros(N_WHEELS)
         for k in range(N_WHEELS if npm else 0):
-            al = (self.s_arc[k] - self.knot_idx[k] * KNOT_M) / KNOT_M
+            al = (self.s_arc[k] - self.knot_idx[k] * self.knot_m) / self.knot_m
             L = self.pknots[k, 0] + al * (self.pknots[k, 1] - self.pknots[k, 0])
             self.pfm[k] = -(L.T @ self.F0)
             self.pq[k] = self.pfm[k] / self.pomega2
@@ -314,7 +322,7 @@ class RollingRun:
         return float(brentq(g, 0.0, -hi if fx_target > 0 else hi, xtol=1e-14))
 
     def _interp_shape(self, k: int) -> NDArray[np.float64]:
-        al = (self.s_arc[k] - self.knot_idx[k] * KNOT_M) / KNOT_M
+        al = (self.s_arc[k] - self.knot_idx[k] * self.knot_m) / self.knot_m
         return self.shape_a(k) + al * (self.shape_b(k) - self.shape_a(k))
 
     def shape_a(self, k: int) -> NDArray[np.float64]:
@@ -391,7 +399,7 @@ class RollingRun:
             out_rail = np.empty((n, 3))
             out_delta = np.empty((N_WHEELS, n))
             advance(
-                n, self.sub, self.dt, self.v, tr.circumference_m, KNOT_M,
+                n, self.sub, self.dt, self.v, tr.circumference_m, self.knot_m,
                 self.p11, self.p12, self.p21, self.p22, self.b0q, self.b0v, self.b1q, self.b1v, self.omega2, self.two_zw,
                 self.q, self.qd, self.fm,
                 tr.elem_start_m, tr.elem_length_m, tr.elem_nodes, self.rail_shapes, tr.head_height_m, self.sensor_shape,
@@ -402,7 +410,7 @@ class RollingRun:
                 np.ascontiguousarray(rough[:, :nsteps]), np.ascontiguousarray(r_dt),
                 self.pp11, self.pp12, self.pp21, self.pp22, self.pb0q, self.pb0v, self.pb1q, self.pb1v, self.pomega2,
                 self.ptwo_zw, self.pq, self.pqd, self.pfm, self.pknots, self.psens, self.ltab, self.mtab, self.pitch,
-                self.raw, self.praw, self.wts, self.nside,
+                self.gq_tab, self.gv_tab, self.praw, self.wts, self.nside,
                 out_f, out_w, out_ab, out_wc, out_arc, out_rail, out_delta, self.energy,
             )
             t = self.t + np.arange(1, n + 1) / self.fs

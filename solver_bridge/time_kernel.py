@@ -50,45 +50,6 @@ def head_weights_nb(xi, L, h, out):
     out[0, 10] = h * d4
 
 
-@njit(cache=True)
-def knot_shape(arc, circ, elem_start, elem_len, elem_nodes, rail_shapes, h, out):
-    """(3, nm) head shape at an arc position."""
-    s = arc % circ
-    e = np.searchsorted(elem_start, s, side="right") - 1
-    if e < 0:
-        e = 0
-    if e >= elem_start.size:
-        e = elem_start.size - 1
-    xi = (s - elem_start[e]) / elem_len[e]
-    xi = min(max(xi, 0.0), 1.0)
-    w = np.empty((3, 12))
-    head_weights_nb(xi, elem_len[e], h, w)
-    a = elem_nodes[e, 0]
-    b = elem_nodes[e, 1]
-    _combine_rows(w, rail_shapes[a], rail_shapes[b], out)
-
-
-@njit(cache=True, fastmath=True)
-def _combine_rows(w, ra, rb, out):
-    """out[c] = sum_d w[c, d] ra[d] + w[c, 6 + d] rb[d], skipping zero weights."""
-    nm = ra.shape[1]
-    for c in range(3):
-        oc = out[c]
-        for m in range(nm):
-            oc[m] = 0.0
-        for d in range(6):
-            wa = w[c, d]
-            wb = w[c, 6 + d]
-            if wa != 0.0:
-                r = ra[d]
-                for m in range(nm):
-                    oc[m] += wa * r[m]
-            if wb != 0.0:
-                r = rb[d]
-                for m in range(nm):
-                    oc[m] += wb * r[m]
-
-
 @njit(cache=True, fastmath=True)
 def knot_compliance(shape, b1q, b1v, gq, gv, accumulate):
     """Instantaneous compliance of the track at a knot: G = sum_m B1_m phi phi^T (added
@@ -639,41 +600,110 @@ def _patch_average(raw, centre, nside, wts, out):
 
 
 @njit(cache=True)
-def _raw_knot(i, k, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, raw, praw, ltab, pitch):
-    """The point (un-averaged) shapes at knot i into the rings' slot of i."""
-    nr = raw.shape[1]
-    knot_shape(i * knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, raw[k, i % nr])
-    if praw.shape[3]:
-        _table_at(ltab, i * knot_m, circ, pitch, praw[k, i % nr])
+def patch_knot(i, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, h, wts, nside, out):
+    """(3, nm) shape the contact patch sees centred at knot i: the point shapes at knots
+    i - nside .. i + nside weighted with ``wts``. The weighting is summed on the element
+    rows first (a 2 mm patch spans at most two 16 mm elements, three nodes), so the
+    shape costs one combination of rail rows instead of 2 nside + 1."""
+    w = np.empty((3, 12))
+    nodes = np.full(4, -1, np.int64)
+    wn = np.zeros((3, 4, 6))
+    nn = 0
+    for j in range(2 * nside + 1):
+        s = ((i + j - nside) * knot_m) % circ
+        e = np.searchsorted(elem_start, s, side="right") - 1
+        if e < 0:
+            e = 0
+        if e >= elem_start.size:
+            e = elem_start.size - 1
+        xi = min(max((s - elem_start[e]) / elem_len[e], 0.0), 1.0)
+        head_weights_nb(xi, elem_len[e], h, w)
+        for side in range(2):
+            node = elem_nodes[e, side]
+            slot = -1
+            for t in range(nn):
+                if nodes[t] == node:
+                    slot = t
+            if slot < 0:
+                slot = nn
+                nodes[nn] = node
+                nn += 1
+            for c in range(3):
+                for d in range(6):
+                    wn[c, slot, d] += wts[j] * w[c, 6 * side + d]
+    _combine_nodes(wn, nodes, nn, rail_shapes, out)
+
+
+@njit(cache=True, fastmath=True)
+def _combine_nodes(wn, nodes, nn, rail_shapes, out):
+    """out[c] = sum over nodes t and dofs d of wn[c, t, d] rail_shapes[nodes[t], d]."""
+    nm = out.shape[1]
+    for c in range(3):
+        oc = out[c]
+        first = True
+        for t in range(nn):
+            for d in range(6):
+                wv = wn[c, t, d]
+                if wv == 0.0:
+                    continue
+                r = rail_shapes[nodes[t], d]
+                if first:
+                    for m in range(nm):
+                        oc[m] = wv * r[m]
+                    first = False
+                else:
+                    for m in range(nm):
+                        oc[m] += wv * r[m]
+        if first:
+            for m in range(nm):
+                oc[m] = 0.0
 
 
 @njit(cache=True)
-def init_knots(k, i0, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, raw, praw, ltab, pitch,
+def compliance_table(n_knots, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, h, wts, nside, b1q, b1v,
+                     gq_tab, gv_tab):
+    """The exact modes' instantaneous compliance (:func:`knot_compliance`) of the patch
+    shape at every knot of the ring (gq_tab, gv_tab: (n_knots, 3, 3)); knot i and
+    i + n_knots are the same place (the knots divide the ring evenly)."""
+    shape = np.empty((3, rail_shapes.shape[2]))
+    for i in range(n_knots):
+        patch_knot(i, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, h, wts, nside, shape)
+        knot_compliance(shape, b1q, b1v, gq_tab[i], gv_tab[i], False)
+
+
+@njit(cache=True)
+def _lumped_raw(i, k, knot_m, circ, praw, ltab, pitch):
+    """The lumped oscillators' point (un-averaged) shapes at knot i into their ring's slot of i."""
+    _table_at(ltab, i * knot_m, circ, pitch, praw[k, i % praw.shape[1]])
+
+
+@njit(cache=True)
+def init_knots(k, i0, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, praw, ltab, pitch,
                wts, nside, knots, pknots, psens, mtab):
     """Knot rings of wheel k standing between knots i0 (slot 0) and i0 + 1 (slot 1)."""
-    for i in range(i0 - nside, i0 + nside + 1):
-        _raw_knot(i, k, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, raw, praw, ltab, pitch)
-    _patch_average(raw[k], i0, nside, wts, knots[k, 0])
-    _patch_average(praw[k], i0, nside, wts, pknots[k, 0])
-    _raw_knot(i0 + 1 + nside, k, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, raw, praw, ltab,
-              pitch)
-    _patch_average(raw[k], i0 + 1, nside, wts, knots[k, 1])
-    _patch_average(praw[k], i0 + 1, nside, wts, pknots[k, 1])
+    for sl in range(2):
+        patch_knot(i0 + sl, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, wts, nside,
+                   knots[k, sl])
     if praw.shape[3]:
+        for i in range(i0 - nside, i0 + nside + 2):
+            _lumped_raw(i, k, knot_m, circ, praw, ltab, pitch)
+        _patch_average(praw[k], i0, nside, wts, pknots[k, 0])
+        _patch_average(praw[k], i0 + 1, nside, wts, pknots[k, 1])
         _table_at(mtab, i0 * knot_m, circ, pitch, psens[k, 0])
         _table_at(mtab, (i0 + 1) * knot_m, circ, pitch, psens[k, 1])
 
 
 @njit(cache=True)
 def _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
-          elem_start, elem_len, elem_nodes, rail_shapes, head_h, b1q, b1v,
-          pknots, psens, ltab, mtab, pitch, pb1q, pb1v, raw, praw, wts, nside):
+          elem_start, elem_len, elem_nodes, rail_shapes, head_h, gq_tab, gv_tab,
+          pknots, psens, ltab, mtab, pitch, pb1q, pb1v, praw, wts, nside):
     """Advance wheel k by one step; on passing a knot, rotate its ring of three knot
     shapes (the slot left behind still holds the shape the step being finished uses),
     the exact modes' and the lumped oscillators' alike. A knot's shape is the point
     shapes averaged over the contact patch (``wts`` over +-nside knots): the patch
     cannot follow a kink of the rail (a joint) more sharply than its own length, and
-    without it the joint impacts grow as the knots get finer."""
+    without it the joint impacts grow as the knots get finer. The exact modes'
+    compliance at the knot comes from the ring's table (:func:`compliance_table`)."""
     s_arc[k] += v * dt
     while s_arc[k] >= (knot_idx[k] + 1) * knot_m:
         knot_idx[k] += 1
@@ -681,13 +711,13 @@ def _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a
         gq_a[k, :, :] = gq_b[k, :, :]
         gv_a[k, :, :] = gv_b[k, :, :]
         nxt = knot_idx[k] + 1
-        _raw_knot(nxt + nside, k, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, raw, praw, ltab,
-                  pitch)
-        nb = knots[k, (slot[k] + 1) % 3]
-        _patch_average(raw[k], nxt, nside, wts, nb)
-        knot_compliance(nb, b1q, b1v, gq_b[k], gv_b[k], False)
+        ns = (slot[k] + 1) % 3
+        patch_knot(nxt, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, wts, nside, knots[k, ns])
+        it = nxt % gq_tab.shape[0]
+        gq_b[k, :, :] = gq_tab[it]
+        gv_b[k, :, :] = gv_tab[it]
         if pb1q.size:
-            ns = (slot[k] + 1) % 3
+            _lumped_raw(nxt + nside, k, knot_m, circ, praw, ltab, pitch)
             _patch_average(praw[k], nxt, nside, wts, pknots[k, ns])
             _table_at(mtab, nxt * knot_m, circ, pitch, psens[k, ns])
             knot_compliance(pknots[k, ns], pb1q, pb1v, gq_b[k], gv_b[k], True)
@@ -708,8 +738,9 @@ def advance(
     # lumped oscillators above the split (solver_bridge.lumping), per wheel; P may be 0
     pp11, pp12, pp21, pp22, pb0q, pb0v, pb1q, pb1v, pomega2, ptwo_zw,
     pq, pqd, pfm, pknots, psens, ltab, mtab, pitch,
-    # raw (point) knot shapes in rings of 2 nside + 1 and the patch weights
-    raw, praw, wts, nside,
+    # the exact modes' compliance at every knot; the lumped point shapes in rings of
+    # 2 nside + 1; the patch weights
+    gq_tab, gv_tab, praw, wts, nside,
     # outputs
     out_f, out_wacc, out_abacc, out_wcacc, out_arc, out_rail, out_delta,
     energy,
@@ -762,8 +793,8 @@ def advance(
     # the first step: move, then predict from (q, qd, fm)
     for k in range(nw):
         al[k] = _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
-                      elem_start, elem_len, elem_nodes, rail_shapes, head_h, b1q, b1v,
-                      pknots, psens, ltab, mtab, pitch, pb1q, pb1v, raw, praw, wts, nside)
+                      elem_start, elem_len, elem_nodes, rail_shapes, head_h, gq_tab, gv_tab,
+                      pknots, psens, ltab, mtab, pitch, pb1q, pb1v, praw, wts, nside)
     _pass1(q, qd, fm, p11, p12, p21, p22, b0q, b0v, qp, vp, knots[0, slot[0]], knots[0, (slot[0] + 1) % 3], al[0],
            phi[0:3], acc5)
     ur[0, 0] = acc5[0]
@@ -841,8 +872,8 @@ def advance(
             if not last:
                 for k in range(nw):
                     al_next[k] = _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
-                                       elem_start, elem_len, elem_nodes, rail_shapes, head_h, b1q, b1v,
-                                       pknots, psens, ltab, mtab, pitch, pb1q, pb1v, raw, praw, wts, nside)
+                                       elem_start, elem_len, elem_nodes, rail_shapes, head_h, gq_tab, gv_tab,
+                                       pknots, psens, ltab, mtab, pitch, pb1q, pb1v, praw, wts, nside)
                 k1 = 1 if nw > 1 else 0
                 _fused(qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, sensor_shape,
                        knots[0, slot_now[0]], knots[0, (slot_now[0] + 1) % 3], al[0],
