@@ -289,6 +289,17 @@ class RollingRun:
         self.sensor_shape = c(tr.head_shape(self.sensor_arc)[:, self.low])
         self.Wc = c(wa.W)
         self.Wpt = c(wa.wheel_point_map())
+        # the sample's outputs straight from the wheel state and the contact force, rows:
+        # axle box (x, y, z), wheel centre (x, y, z), wheel sensor point (x, y, z); the
+        # accelerations are z'' = M^-1 (d + W F - C z' - K z)
+        S = np.zeros((9, nd))
+        S[0:3, 0:3] = np.eye(3)
+        S[3:6, 3:6] = np.eye(3)
+        S[6:9] = self.Wpt.T
+        SM = S @ Minv
+        self.out_state = c(np.hstack([-SM @ wa.K, -SM @ wa.C]))
+        self.out_force = c(SM @ wa.W)
+        self.out_const = c(SM @ self.dvec)
         self.energy = np.zeros(12)
         self.energy[11] = 1.0 if energy else 0.0
         self.step = 0
@@ -404,8 +415,8 @@ class RollingRun:
                 self.q, self.qd, self.fm,
                 tr.elem_start_m, tr.elem_length_m, tr.elem_nodes, self.rail_shapes, tr.head_height_m, self.sensor_shape,
                 self.s_arc, self.knot_idx, self.knots, self.slot, self.gq_a, self.gq_b, self.gv_a, self.gv_b,
-                self.Ad, self.Bw0, self.Bw1, self.Bd, self.X, self.F, self.Wc, self.Wpt, self.Minv,
-                self.wa.K, self.wa.C, self.wa.W, self.dvec,
+                self.Ad, self.Bw0, self.Bw1, self.Bd, self.X, self.F, self.Wc,
+                self.out_state, self.out_force, self.out_const, self.wa.C, self.dvec,
                 self.patch.c_hertz, self.law.f11, self.law.f22, self.law.mu, psi, self.patch.delta_m,
                 np.ascontiguousarray(rough[:, :nsteps]), np.ascontiguousarray(r_dt),
                 self.pp11, self.pp12, self.pp21, self.pp22, self.pb0q, self.pb0v, self.pb1q, self.pb1v, self.pomega2,

@@ -83,7 +83,7 @@ def contact_law(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, d0ref, out)
     w0 = wp[0] + Hv[0, 0] * F[0] + Hv[0, 1] * F[1] + Hv[0, 2] * F[2]
     w1 = wp[1] + Hv[1, 0] * F[0] + Hv[1, 1] * F[1] + Hv[1, 2] * F[2]
     delta = rough - d2
-    n = c_h * delta**1.5 if delta > 0.0 else 0.0
+    n = c_h * delta * math.sqrt(delta) if delta > 0.0 else 0.0
     nux = w0 / v
     nuy = w1 / v + psi
     # Kalker coefficients scale with the patch area a*b, which for Hertz goes as N^(2/3)
@@ -96,7 +96,7 @@ def contact_law(F, dp, wp, Hq, Hv, rough, c_h, f11, f22, mu, psi, v, d0ref, out)
     lim = mu * n
     if fr > 1e-12 and lim > 0.0:
         u = fr / lim
-        sat = lim * (u - u * u / 3.0 + u**3 / 27.0) if u < 3.0 else lim
+        sat = lim * u * (1.0 - u / 3.0 + u * u / 27.0) if u < 3.0 else lim
         eps = sat / fr
     elif lim > 0.0:
         eps = 1.0
@@ -566,24 +566,6 @@ def _affine(A, x, B, f, d, out):
 
 
 @njit(cache=True, fastmath=True)
-def _wheel_accel(dvec, W, f, C, K, x, Minv, zdd, zacc):
-    """zacc = M^-1 (d + W f - C z' - K z) for the state x = (z, z')."""
-    nd = dvec.size
-    for j in range(nd):
-        acc = dvec[j]
-        for c in range(3):
-            acc += W[j, c] * f[c]
-        for l in range(nd):
-            acc -= C[j, l] * x[nd + l] + K[j, l] * x[l]
-        zdd[j] = acc
-    for j in range(nd):
-        mz = 0.0
-        for l in range(nd):
-            mz += Minv[j, l] * zdd[l]
-        zacc[j] = mz
-
-
-@njit(cache=True, fastmath=True)
 def _patch_average(raw, centre, nside, wts, out):
     """out = sum_j wts[j] raw[(centre + j - nside) % NR]: the shape the contact patch
     sees at knot ``centre`` (raw knot shapes in a ring of NR = 2 nside + 1)."""
@@ -733,7 +715,7 @@ def advance(
     elem_start, elem_len, elem_nodes, rail_shapes, head_h, sensor_shape,
     # wheels (stacked over k = 0, 1)
     s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
-    Ad, Bw0, Bw1, Bd, X, F, Wc, Wpt, Minv_rows, Kz, Cz, Wfull, dvec,
+    Ad, Bw0, Bw1, Bd, X, F, Wc, Oa, Ob, Od, Cz, dvec,
     c_h, f11, f22, mu, psi, d0ref, rough, rough_dt,  # psi: (n_wheels, steps) AoA, rad
     # lumped oscillators above the split (solver_bridge.lumping), per wheel; P may be 0
     pp11, pp12, pp21, pp22, pb0q, pb0v, pb1q, pb1v, pomega2, ptwo_zw,
@@ -772,8 +754,7 @@ def advance(
     wp = np.empty(3)
     Hq = np.empty((3, 3))
     Hv = np.empty((3, 3))
-    zdd = np.empty(nd)
-    zacc = np.empty(nd)
+    acc9 = np.empty(9)
     # the wheel's own instantaneous compliance at the contact (constant): W^T B1
     Hwq = np.zeros((3, 3))
     Hwv = np.zeros((3, 3))
@@ -974,15 +955,12 @@ def advance(
         for k in range(nw):
             for c in range(3):
                 out_f[k, o, c] = F[k, c]
-            # wheel accelerations: z'' = M^-1 (W F + d - C z' - K z)
-            _wheel_accel(dvec, Wfull, F[k], Cz, Kz, X[k], Minv_rows, zdd, zacc)
+            # accelerations of the axle box, wheel centre and wheel sensor point
+            _affine(Oa, X[k], Ob, F[k], Od, acc9)
             for c in range(3):
-                aw = 0.0
-                for j in range(nd):
-                    aw += Wpt[j, c] * zacc[j]
-                out_wacc[k, o, c] = aw
-                out_abacc[k, o, c] = zacc[c]
-                out_wcacc[k, o, c] = zacc[3 + c]
+                out_abacc[k, o, c] = acc9[c]
+                out_wcacc[k, o, c] = acc9[3 + c]
+                out_wacc[k, o, c] = acc9[6 + c]
             out_arc[k, o] = arc_now[k]
     energy[2] = work[8, 1] / max(work[8, 0], 1.0)  # mean iterations per contact solve
     energy[3] = work[8, 2] / max(work[8, 0], 1.0)  # Jacobian rebuilds per contact solve
