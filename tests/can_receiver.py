@@ -35,7 +35,7 @@ def main() -> None:
     unknown = 0
     errors = 0
     first = None
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 400  # a live twin in a fresh session first builds its modal basis
     raw = []  # received as fast as possible, decoded after the bus went quiet
     while time.monotonic() < deadline:
         m = bus.recv(timeout=1.0)

@@ -158,7 +158,9 @@ def test_live_source_sends_the_frames_of_the_running_twin(netns, tmp_path, _sess
     assert rx.stdout.readline().strip() == "ready"
     log = tmp_path / "live.asc"
     tx = subprocess.Popen([*netns, *VTRACK, "can", "--source", "live", "--rig", "cantest", "--interface",
-                           "udp_multicast", "--channel", GROUP, "--rate", str(rate), "--log", str(log), "--json"],
+                           "udp_multicast", "--channel", GROUP, "--rate", str(rate), "--log", str(log), "--json",
+                           # run alone in a fresh session, the twin first builds its modal basis (minutes)
+                           "--wait", "280"],
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
     rec = tmp_path / "run.mcap"
     # the twin at the rig's pace, as a DAQ under test sees it (unpaced, it bursts ahead of the
