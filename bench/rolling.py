@@ -129,9 +129,13 @@ def main() -> None:
         return 10 * np.log10(p[(f >= lo) & (f < hi)].sum())
 
     la = lump.arrays
-    d_low = band(la["w1_contact_force"][:, 2], 100, 600) - band(a["w1_contact_force"][:, 2], 100, 600)
-    d_hi = band(la["w1_contact_force"][:, 2], 2000, 5000) - band(a["w1_contact_force"][:, 2], 2000, 5000)
-    d_rail = band(la["rail_accel_s075"][:, 2], 2000, 5000) - band(a["rail_accel_s075"][:, 2], 2000, 5000)
+    def diff(key, c, lo, hi):
+        return band(la[key][:, c], lo, hi) - band(a[key][:, c], lo, hi)
+
+    bands = ((100, 600), (600, 2000), (2000, 5000), (5000, 10000))
+    d_fz = " / ".join(f"{diff('w1_contact_force', 2, lo, hi):+.1f}" for lo, hi in bands)
+    d_fx = " / ".join(f"{diff('w1_contact_force', 0, lo, hi):+.1f}" for lo, hi in bands)
+    d_rail = " / ".join(f"{diff('rail_accel_s075', 2, lo, hi):+.1f}" for lo, hi in bands)
     n_p = ls["lumped_oscillators_per_wheel"]
     lines = [
         "## Rolling simulation (issue 3)",
@@ -148,9 +152,11 @@ def main() -> None:
         f"| {args.duration:g} s simulated, two wheels, x/y/z | {s['wall_s']:.2f} s wall | - |",
         f"| real-time factor | {s['real_time_factor']:.2f}x | >= 10x |",
         f"| real-time factor, option `lump_above_hz = 1000` ({ls['track_modes']} exact modes; {n_p} lumped "
-        f"oscillators per wheel replace the {s['track_modes'] - ls['track_modes']} above 1 kHz) | {ls['real_time_factor']:.2f}x | - |",
-        f"| lumped minus exact, wheel 1 Fz 100-600 Hz / 2-5 kHz, rail Z 2-5 kHz | {d_low:+.1f} / {d_hi:+.1f} / "
-        f"{d_rail:+.1f} dB | - |",
+        f"oscillators per wheel and bank - shared, and each side of a joint - replace the "
+        f"{s['track_modes'] - ls['track_modes']} above 1 kHz) | {ls['real_time_factor']:.2f}x | - |",
+        f"| lumped minus exact in 0.1-0.6 / 0.6-2 / 2-5 / 5-10 kHz: wheel 1 Fz | {d_fz} dB | - |",
+        f"| the same, wheel 1 Fx | {d_fx} dB | - |",
+        f"| the same, rail Z at sleeper 75 | {d_rail} dB | - |",
         f"| peak memory of the run (max RSS, basis cached) | {peak_mb:.0f} MB | <= 2048 MB |",
         f"| P2 (linear model at the contact) | {f_p2:.0f} Hz | - |",
         "",

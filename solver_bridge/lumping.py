@@ -19,12 +19,21 @@ metres away, where the level is 10-20 dB lower, the lumping loses the propagatio
 and the bands are only right to a few dB.
 
 What the lumping drops: the coupling of the two wheels through modes above the split
-(half a ring apart; the global, exact modes below the split carry it), and what a rail
-joint does to the modes above it: the lumped shapes assume the rail on both sides of
-the wheel is one (L(s) L(s')^T for s, s' a patch apart), while across a joint the
-exact modes are nearly independent, so the wheel crossing a joint excites them far
-more (measured: Fz 2-5 kHz about 9 dB low in a nominal run, all of it at the joints).
-Two banks of lumped states per wheel, swapped at each joint, would be the next step.
+(half a ring apart; the global, exact modes below the split carry it). Rail joints: one
+set of lumped states treats the rail on both sides of a joint as one (L(s) L(s')^T for
+s, s' a patch apart), while across the rig's joints a cluster's coherence
+(:func:`joint_coherence`) goes from about 0.9 near 1 kHz through 0 (most clusters above
+2 kHz) to -0.75; with one set the wheel crossing a joint excited the modes far too
+little (Fz 2-5 kHz 8-9 dB low, all of it at the joints: with the joints welded the
+lumping is within 0.5 dB of the exact modes up to 5 kHz), with independent sets per
+side too much (+2 to +5 dB). So each wheel has three banks: a shared one and each
+side's own; within ``JOINT_RAMP_M`` of a joint the receptance is split between them so
+that two points across the joint keep the cluster's coherence and every point its whole
+point receptance (kernel: ``_lumped_raw``, ``_lumped_knot``). A side's own bank that
+the patch leaves is frozen and, when the wheel reaches that side's rail again, dropped
+(its energy booked as dissipated). Measured (2 s nominal run, lumped minus exact):
+Fz, Fy, rail and wheel Z within 1 dB in every band 0.1-10 kHz but Fz 5-10 kHz of wheel
+2 (+1.2 dB); Fx 0.6-2 kHz +3.6 dB.
 
 Tables of L (``shapes``) and M (``sensor``) are tabulated every ``pitch_m`` round the
 ring and interpolated linearly (the shapes vary over a wavelength, 0.1 m and more).
@@ -174,6 +183,28 @@ def lumped_track(track: ModalTrack, split_hz: float, sensor_arc_m: float, rel_wi
             tmp.replace(path)
         except OSError:
             pass
+    return out
+
+
+def joint_coherence(track: ModalTrack, split_hz: float, joint_arcs_m: NDArray[np.float64], rel_width: float = 0.1,
+                    n_damping: int = 3, gap_m: float = 5e-4) -> NDArray[np.float64]:
+    """(P,) each lumped oscillator's coherence across the rail joints: for its cluster,
+    tr R(a, b) / sqrt(tr R(a, a) tr R(b, b)) with a, b the rail heads ``gap_m`` either
+    side of a joint (summed over the joints), R(a, b) = sum_m phi_m(a) phi_m(b)^T. One on a
+    continuous rail; across the rig's joints it ranges from about 0.9 (clusters near
+    1 kHz) through 0 (most above 2 kHz) to -0.75, so neither one set of lumped states
+    for both sides (coherence 1) nor independent sets (0) is right."""
+    groups = clusters(track, split_hz, rel_width, n_damping)
+    out = np.ones(3 * len(groups))
+    J = np.asarray(joint_arcs_m, float)
+    if J.size == 0:
+        return out
+    for j, g in enumerate(groups):
+        A = head_shapes_at(track, J - gap_m, g)
+        B = head_shapes_at(track, J + gap_m, g)
+        num = float(np.einsum("nim,nim->", A, B))
+        den = float(np.sum(np.sqrt(np.einsum("nim,nim->n", A, A) * np.einsum("nim,nim->n", B, B))))
+        out[3 * j:3 * j + 3] = np.clip(num / den, -1.0, 1.0) if den > 0 else 1.0
     return out
 
 

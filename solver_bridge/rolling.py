@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from scipy.optimize import brentq
 
 from solver_bridge.contact import creep_law, hertz_patch, she_saturation
-from solver_bridge.lumping import LumpedTrack, lumped_track
+from solver_bridge.lumping import LumpedTrack, joint_coherence, lumped_track
 from solver_bridge.rolling_parameters import ContactParameters, OperatingCondition, Roughness, Simulation, WheelAssembly
 from solver_bridge.roughness import Profile, add_joint_dips, contact_filtered, load_profile_csv, synthetic_profile
 from solver_bridge.schema import ParameterError
@@ -40,6 +40,7 @@ from solver_bridge.track_model import assemble
 from solver_bridge.track_parameters import TrackParameters
 from solver_bridge.wheel_assembly import WheelAssemblyModel, wheel_assembly_model
 
+JOINT_RAMP_M = 0.05  # lumped modes: distance from a joint over which its partial coherence is phased in
 KNOT_M = 5e-4  # mode-shape knots along the rail (linear in between; finer knots keep the kinks below the step error)
 N_WHEELS = 2
 
@@ -175,11 +176,20 @@ class RollingRun:
              self.pomega2, self.ptwo_zw) = (z,) * 10
             self.ltab = self.mtab = np.zeros((1, 3, 0))
             self.pitch = 1.0
-        self.pq = np.zeros((N_WHEELS, npm))
-        self.pqd = np.zeros((N_WHEELS, npm))
-        self.pfm = np.zeros((N_WHEELS, npm))
-        self.pknots = np.zeros((N_WHEELS, 3, 3, npm))
-        self.psens = np.zeros((N_WHEELS, 3, 3, npm))
+        # three banks of lumped states per wheel (index 3 k + bank): shared (0), and each
+        # side of a joint its own (1, 2) - the two sides' high modes are only partly
+        # coherent (solver_bridge.lumping.joint_coherence); off the joints only the shared
+        # bank is loaded
+        nbk = 3 * N_WHEELS
+        self.pq = np.zeros((nbk, npm))
+        self.pqd = np.zeros((nbk, npm))
+        self.pfm = np.zeros((nbk, npm))
+        self.pknots = np.zeros((nbk, 3, 3, npm))
+        self.psens = np.zeros((nbk, 3, 3, npm))
+        self.pact = np.zeros((nbk, 3), dtype=np.int64)
+        self.pfrozen = np.zeros(nbk, dtype=np.int64)
+        self.joint_arcs = np.ascontiguousarray(model.mesh.joint_arc_m, dtype=np.float64)
+        self.coherence = (joint_coherence(tr, split, self.joint_arcs) if lt is not None else np.zeros(0))
         # wheel assembly
         wa: WheelAssemblyModel = wheel_assembly_model(inputs.wheel)
         self.wa = wa
@@ -254,6 +264,10 @@ class RollingRun:
         self.wts = c(wts / wts.sum())
         nr = 2 * self.nside + 1
         self.praw = np.zeros((N_WHEELS, nr, 3, npm))
+        self.pbank = np.zeros((N_WHEELS, nr), dtype=np.int64)
+        self.pws = np.zeros((N_WHEELS, nr, npm))
+        self.pwp = np.zeros((N_WHEELS, nr, npm))
+        self.pnear = np.zeros((N_WHEELS, nr), dtype=np.int64)
         self.gq_tab = np.zeros((self.n_knots, 3, 3))
         self.gv_tab = np.zeros((self.n_knots, 3, 3))
         compliance_table(self.n_knots, self.knot_m, C, tr.elem_start_m, tr.elem_length_m, tr.elem_nodes,
@@ -261,11 +275,14 @@ class RollingRun:
                          self.gq_tab, self.gv_tab)
         for k in range(N_WHEELS):
             init_knots(k, int(self.knot_idx[k]), self.knot_m, C, tr.elem_start_m, tr.elem_length_m, tr.elem_nodes,
-                       self.rail_shapes, tr.head_height_m, self.praw, self.ltab, self.pitch, self.wts,
-                       self.nside, self.knots, self.pknots, self.psens, self.mtab)
+                       self.rail_shapes, tr.head_height_m, self.praw, self.pbank, self.pws, self.pwp, self.pnear,
+                       self.ltab, self.pitch, self.wts, self.nside, self.knots, self.pknots, self.pact, self.psens, self.mtab,
+                       self.joint_arcs, self.coherence, JOINT_RAMP_M)
             for sl, gq, gv in ((0, self.gq_a, self.gv_a), (1, self.gq_b, self.gv_b)):
                 knot_compliance(self.knots[k, sl], self.b1q, self.b1v, gq[k], gv[k], False)
-                knot_compliance(self.pknots[k, sl], self.pb1q, self.pb1v, gq[k], gv[k], True)
+                for ib in range(3 * k, 3 * k + 3):
+                    if self.pact[ib, sl]:
+                        knot_compliance(self.pknots[ib, sl], self.pb1q, self.pb1v, gq[k], gv[k], True)
         # the static start sits at knot-interpolated shapes; re-solve the track statics
         # with exactly the kernel's interpolation so the start is an equilibrium of it
         phis = [self._interp_shape(k) for k in range(N_WHEELS)]
@@ -275,10 +292,11 @@ class RollingRun:
         u_lumped = np.zeros(N_WHEELS)
         for k in range(N_WHEELS if npm else 0):
             al = (self.s_arc[k] - self.knot_idx[k] * self.knot_m) / self.knot_m
-            L = self.pknots[k, 0] + al * (self.pknots[k, 1] - self.pknots[k, 0])
-            self.pfm[k] = -(L.T @ self.F0)
-            self.pq[k] = self.pfm[k] / self.pomega2
-            u_lumped[k] = L[2] @ self.pq[k]
+            for ib in range(3 * k, 3 * k + 3):
+                L = self.pknots[ib, 0] + al * (self.pknots[ib, 1] - self.pknots[ib, 0])
+                self.pfm[ib] = -(L.T @ self.F0)
+                self.pq[ib] = self.pfm[ib] / self.pomega2
+                u_lumped[k] += L[2] @ self.pq[ib]
         for k in range(N_WHEELS):
             z0, d = self._static_wheel(wa, phis[k][2] @ self.q + u_lumped[k] + r_start[k] - delta0)
             self.X[k, :nd] = z0
@@ -422,6 +440,8 @@ class RollingRun:
                 self.pp11, self.pp12, self.pp21, self.pp22, self.pb0q, self.pb0v, self.pb1q, self.pb1v, self.pomega2,
                 self.ptwo_zw, self.pq, self.pqd, self.pfm, self.pknots, self.psens, self.ltab, self.mtab, self.pitch,
                 self.gq_tab, self.gv_tab, self.praw, self.wts, self.nside,
+                self.pbank, self.pact, self.pfrozen, self.joint_arcs, self.pws, self.pwp, self.pnear, self.coherence,
+                JOINT_RAMP_M,
                 out_f, out_w, out_ab, out_wc, out_arc, out_rail, out_delta, self.energy,
             )
             t = self.t + np.arange(1, n + 1) / self.fs

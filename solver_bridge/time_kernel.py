@@ -566,19 +566,12 @@ def _affine(A, x, B, f, d, out):
 
 
 @njit(cache=True, fastmath=True)
-def _patch_average(raw, centre, nside, wts, out):
-    """out = sum_j wts[j] raw[(centre + j - nside) % NR]: the shape the contact patch
-    sees at knot ``centre`` (raw knot shapes in a ring of NR = 2 nside + 1)."""
-    nr = raw.shape[0]
-    for c in range(3):
-        o = out[c]
-        for m in range(o.size):
-            o[m] = 0.0
-        for j in range(2 * nside + 1):
-            r = raw[(centre + j - nside) % nr, c]
-            w = wts[j]
-            for m in range(o.size):
-                o[m] += w * r[m]
+def _bank_energy(q, qd, omega2):
+    """Energy of a bank of unit-mass oscillators, J."""
+    e = 0.0
+    for m in range(q.size):
+        e += qd[m] * qd[m] + omega2[m] * q[m] * q[m]
+    return 0.5 * e
 
 
 @njit(cache=True)
@@ -654,31 +647,133 @@ def compliance_table(n_knots, knot_m, circ, elem_start, elem_len, elem_nodes, ra
 
 
 @njit(cache=True)
-def _lumped_raw(i, k, knot_m, circ, praw, ltab, pitch):
-    """The lumped oscillators' point (un-averaged) shapes at knot i into their ring's slot of i."""
-    _table_at(ltab, i * knot_m, circ, pitch, praw[k, i % praw.shape[1]])
+def bank_of(arc, joints, circ):
+    """Which side (0 or 1) of the joints the rail at an unwrapped arc is on: the count of
+    joints passed since arc 0, modulo 2, so the two sides of every joint differ."""
+    n = 0
+    for j in range(joints.size):
+        n += int(math.floor((arc - joints[j]) / circ))
+    return n % 2
 
 
 @njit(cache=True)
-def init_knots(k, i0, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, praw, ltab, pitch,
-               wts, nside, knots, pknots, psens, mtab):
+def _lumped_raw(i, k, knot_m, circ, praw, pbank, pws, pwp, pnear, ltab, pitch, joints, coh, ramp_m):
+    """The lumped point shapes at knot i into their ring's slot of i, with the side
+    (0/1) of the joints that point is on and its weights on the shared bank (pws) and
+    on its side's own bank (pwp). Near a joint the receptance is split between the
+    shared states (weight sqrt(r)) and the side's own (sqrt(1 - r)) with r going from
+    the cluster's coherence across the joint, |coh|, at the joint to 1 at ``ramp_m``
+    from it, so two points across a joint keep coh of their cross-receptance and any
+    point keeps its whole point receptance (a negative coherence flips the shared
+    shape on side 1). The table is interpolated only between samples on the point's
+    side (the shapes on the two sides of a joint are unrelated)."""
+    arc = i * knot_m
+    b = bank_of(arc, joints, circ)
+    sl = i % praw.shape[1]
+    pbank[k, sl] = b
+    dist = 1e300
+    for j in range(joints.size):
+        d = abs(((arc - joints[j] + 0.5 * circ) % circ) - 0.5 * circ)
+        dist = min(dist, d)
+    t = min(dist / ramp_m, 1.0) if ramp_m > 0.0 else 1.0
+    pnear[k, sl] = 1 if t < 1.0 else 0
+    for p in range(coh.size):
+        c = coh[p]
+        if t < 1.0:
+            r = abs(c) + (1.0 - abs(c)) * t
+            ws = math.sqrt(r)
+            pwp[k, sl, p] = math.sqrt(max(1.0 - r, 0.0))
+        else:
+            ws = 1.0
+            pwp[k, sl, p] = 0.0
+        pws[k, sl, p] = -ws if (b == 1 and c < 0.0) else ws
+    x = arc / pitch
+    i0 = int(math.floor(x))
+    a = x - i0
+    if bank_of(i0 * pitch, joints, circ) != b:
+        a = 1.0
+    elif bank_of((i0 + 1) * pitch, joints, circ) != b:
+        a = 0.0
+    n = ltab.shape[0]
+    r0i = i0 % n
+    r1i = (i0 + 1) % n
+    out = praw[k, sl]
+    for c3 in range(3):
+        r0 = ltab[r0i, c3]
+        r1 = ltab[r1i, c3]
+        o = out[c3]
+        for m in range(o.size):
+            o[m] = r0[m] + a * (r1[m] - r0[m])
+
+
+@njit(cache=True)
+def _lumped_knot(k, centre, sl, nside, wts, praw, pbank, pws, pwp, pnear, pknots, pact, psens, mtab, knot_m, circ, pitch):
+    """Wheel k's three banks' patch shapes at knot ``centre`` into ring slot ``sl``:
+    bank 3k the shared states (every point, weighted by pws), 3k + 1 + b side b's own
+    (its points only, by pwp); pact flags a bank the patch loads. The sensor reads each
+    bank through the readout at the knot, scaled by the knot's own weights."""
+    nr = praw.shape[1]
+    rc = centre % nr
+    for bb in range(3):
+        ib = 3 * k + bb
+        o = pknots[ib, sl]
+        o[:, :] = 0.0
+        any_pt = 0
+        for j in range(2 * nside + 1):
+            r = (centre + j - nside) % nr
+            if bb > 0 and pbank[k, r] != bb - 1:
+                continue
+            if bb > 0 and pnear[k, r] == 0:
+                continue  # off the joints a side's own states carry nothing
+            wv = pws[k, r] if bb == 0 else pwp[k, r]
+            any_pt = 1
+            w = wts[j]
+            raw = praw[k, r]
+            for c in range(3):
+                oc = o[c]
+                rr = raw[c]
+                for m in range(oc.size):
+                    oc[m] += w * wv[m] * rr[m]
+        pact[ib, sl] = any_pt
+        if bb == 0:
+            ps0 = psens[3 * k, sl]
+            _table_at(mtab, centre * knot_m, circ, pitch, ps0)
+            wc = pws[k, rc]
+            if pnear[k, rc]:
+                # the private banks' readout from the unscaled one, before the shared scaling
+                for b2 in range(1, 3):
+                    ps2 = psens[3 * k + b2, sl]
+                    wp2 = pwp[k, rc]
+                    for c in range(3):
+                        for m in range(ps2.shape[1]):
+                            ps2[c, m] = ps0[c, m] * wp2[m]
+            else:
+                psens[3 * k + 1, sl, :, :] = 0.0
+                psens[3 * k + 2, sl, :, :] = 0.0
+            for c in range(3):
+                for m in range(ps0.shape[1]):
+                    ps0[c, m] *= wc[m]
+
+
+@njit(cache=True)
+def init_knots(k, i0, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, praw, pbank, pws, pwp, pnear,
+               ltab, pitch, wts, nside, knots, pknots, pact, psens, mtab, joints, coh, ramp_m):
     """Knot rings of wheel k standing between knots i0 (slot 0) and i0 + 1 (slot 1)."""
     for sl in range(2):
         patch_knot(i0 + sl, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, head_h, wts, nside,
                    knots[k, sl])
     if praw.shape[3]:
         for i in range(i0 - nside, i0 + nside + 2):
-            _lumped_raw(i, k, knot_m, circ, praw, ltab, pitch)
-        _patch_average(praw[k], i0, nside, wts, pknots[k, 0])
-        _patch_average(praw[k], i0 + 1, nside, wts, pknots[k, 1])
-        _table_at(mtab, i0 * knot_m, circ, pitch, psens[k, 0])
-        _table_at(mtab, (i0 + 1) * knot_m, circ, pitch, psens[k, 1])
+            _lumped_raw(i, k, knot_m, circ, praw, pbank, pws, pwp, pnear, ltab, pitch, joints, coh, ramp_m)
+        for sl in range(2):
+            _lumped_knot(k, i0 + sl, sl, nside, wts, praw, pbank, pws, pwp, pnear, pknots, pact, psens, mtab, knot_m, circ,
+                         pitch)
 
 
 @njit(cache=True)
 def _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
           elem_start, elem_len, elem_nodes, rail_shapes, head_h, gq_tab, gv_tab,
-          pknots, psens, ltab, mtab, pitch, pb1q, pb1v, praw, wts, nside):
+          pknots, psens, ltab, mtab, pitch, pb1q, pb1v, praw, wts, nside, pbank, pact, joints, pws, pwp, pnear, coh, ramp_m):
     """Advance wheel k by one step; on passing a knot, rotate its ring of three knot
     shapes (the slot left behind still holds the shape the step being finished uses),
     the exact modes' and the lumped oscillators' alike. A knot's shape is the point
@@ -699,10 +794,11 @@ def _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a
         gq_b[k, :, :] = gq_tab[it]
         gv_b[k, :, :] = gv_tab[it]
         if pb1q.size:
-            _lumped_raw(nxt + nside, k, knot_m, circ, praw, ltab, pitch)
-            _patch_average(praw[k], nxt, nside, wts, pknots[k, ns])
-            _table_at(mtab, nxt * knot_m, circ, pitch, psens[k, ns])
-            knot_compliance(pknots[k, ns], pb1q, pb1v, gq_b[k], gv_b[k], True)
+            _lumped_raw(nxt + nside, k, knot_m, circ, praw, pbank, pws, pwp, pnear, ltab, pitch, joints, coh, ramp_m)
+            _lumped_knot(k, nxt, ns, nside, wts, praw, pbank, pws, pwp, pnear, pknots, pact, psens, mtab, knot_m, circ, pitch)
+            for b in range(3):
+                if pact[3 * k + b, ns]:
+                    knot_compliance(pknots[3 * k + b, ns], pb1q, pb1v, gq_b[k], gv_b[k], True)
     return (s_arc[k] - knot_idx[k] * knot_m) / knot_m
 
 
@@ -723,6 +819,11 @@ def advance(
     # the exact modes' compliance at every knot; the lumped point shapes in rings of
     # 2 nside + 1; the patch weights
     gq_tab, gv_tab, praw, wts, nside,
+    # lumped banks (3 per wheel: shared, side 0's, side 1's): the side of each raw point,
+    # each bank's activity per slot, whether its states are frozen (it was out of the
+    # patch), the joints' arcs on the ring, the raw points' bank weights, each
+    # oscillator's coherence across a joint and the length over which it applies
+    pbank, pact, pfrozen, joints, pws, pwp, pnear, coh, ramp_m,
     # outputs
     out_f, out_wacc, out_abacc, out_wcacc, out_arc, out_rail, out_delta,
     energy,
@@ -775,7 +876,8 @@ def advance(
     for k in range(nw):
         al[k] = _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
                       elem_start, elem_len, elem_nodes, rail_shapes, head_h, gq_tab, gv_tab,
-                      pknots, psens, ltab, mtab, pitch, pb1q, pb1v, praw, wts, nside)
+                      pknots, psens, ltab, mtab, pitch, pb1q, pb1v, praw, wts, nside, pbank, pact, joints, pws, pwp, pnear,
+                      coh, ramp_m)
     _pass1(q, qd, fm, p11, p12, p21, p22, b0q, b0v, qp, vp, knots[0, slot[0]], knots[0, (slot[0] + 1) % 3], al[0],
            phi[0:3], acc5)
     ur[0, 0] = acc5[0]
@@ -791,19 +893,33 @@ def advance(
         vr[k, 0] = acc5[3]
         vr[k, 1] = acc5[4]
     npm = pb1q.size
-    pqp = np.empty((nw, npm))
-    pvp = np.empty((nw, npm))
+    nbk = 3 * nw if npm else 0
+    pqp = np.empty((nbk, npm))
+    pvp = np.empty((nbk, npm))
     nxt = np.zeros(5)
     if npm:
         pph = np.empty((3, npm))  # scratch: the interpolated shapes _pass1 also writes
         for k in range(nw):
-            _pass1(pq[k], pqd[k], pfm[k], pp11, pp12, pp21, pp22, pb0q, pb0v, pqp[k], pvp[k],
-                   pknots[k, slot[k]], pknots[k, (slot[k] + 1) % 3], al[k], pph, nxt)
-            ur[k, 0] += nxt[0]
-            ur[k, 1] += nxt[1]
-            ur[k, 2] += nxt[2]
-            vr[k, 0] += nxt[3]
-            vr[k, 1] += nxt[4]
+            for b in range(3):
+                ib = 3 * k + b
+                if pact[ib, slot[k]] or pact[ib, (slot[k] + 1) % 3]:
+                    if pfrozen[ib]:
+                        energy[1] += _bank_energy(pq[ib], pqd[ib], pomega2) if energy[11] > 0.0 else 0.0
+                        pq[ib, :] = 0.0
+                        pqd[ib, :] = 0.0
+                        pfm[ib, :] = 0.0
+                        pfrozen[ib] = 0
+                    _pass1(pq[ib], pqd[ib], pfm[ib], pp11, pp12, pp21, pp22, pb0q, pb0v, pqp[ib], pvp[ib],
+                           pknots[ib, slot[k]], pknots[ib, (slot[k] + 1) % 3], al[k], pph, nxt)
+                    ur[k, 0] += nxt[0]
+                    ur[k, 1] += nxt[1]
+                    ur[k, 2] += nxt[2]
+                    vr[k, 0] += nxt[3]
+                    vr[k, 1] += nxt[4]
+                else:
+                    pqp[ib, :] = pq[ib]
+                    pvp[ib, :] = pqd[ib]
+                    pfrozen[ib] = 1
     for o in range(n_out):
         for ss in range(sub):
             # contacts at the end of this step
@@ -854,7 +970,8 @@ def advance(
                 for k in range(nw):
                     al_next[k] = _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
                                        elem_start, elem_len, elem_nodes, rail_shapes, head_h, gq_tab, gv_tab,
-                                       pknots, psens, ltab, mtab, pitch, pb1q, pb1v, praw, wts, nside)
+                                       pknots, psens, ltab, mtab, pitch, pb1q, pb1v, praw, wts, nside, pbank, pact, joints, pws, pwp, pnear,
+                      coh, ramp_m)
                 k1 = 1 if nw > 1 else 0
                 _fused(qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, sensor_shape,
                        knots[0, slot_now[0]], knots[0, (slot_now[0] + 1) % 3], al[0],
@@ -863,16 +980,29 @@ def advance(
                        knots[k1, slot[k1]], knots[k1, (slot[k1] + 1) % 3], al_next[k1] if nw > 1 else 0.0,
                        F, res)
                 for k in range(nw if npm else 0):
-                    for i in range(5):
-                        nxt[i] = 0.0
-                    _pseudo_step(pqp[k], pvp[k], pp11, pp12, pp21, pp22, pb0q, pb0v, pb1q, pb1v, ptwo_zw, pomega2,
-                                 F[k, 0], F[k, 1], F[k, 2],
-                                 pknots[k, slot_now[k]], pknots[k, (slot_now[k] + 1) % 3],
-                                 psens[k, slot_now[k]], psens[k, (slot_now[k] + 1) % 3], al[k],
-                                 pknots[k, slot[k]], pknots[k, (slot[k] + 1) % 3], al_next[k],
-                                 True, pq[k], pqd[k], pfm[k], res, 4 + 3 * k, nxt)
-                    for i in range(5):
-                        res[10 + 5 * k + i] += nxt[i]
+                    for b in range(3):
+                        ib = 3 * k + b
+                        now = pact[ib, slot_now[k]] or pact[ib, (slot_now[k] + 1) % 3]
+                        if not now and not (pact[ib, slot[k]] or pact[ib, (slot[k] + 1) % 3]):
+                            pfrozen[ib] = 1  # out of the patch: its states wait, unchanged
+                            continue
+                        if not now and pfrozen[ib]:
+                            # the patch reaches this bank's rail at the next step: the rail there
+                            # starts at rest (what it held is dissipated, not carried over)
+                            energy[1] += _bank_energy(pqp[ib], pvp[ib], pomega2) if energy[11] > 0.0 else 0.0
+                            pqp[ib, :] = 0.0
+                            pvp[ib, :] = 0.0
+                            pfrozen[ib] = 0
+                        for i in range(5):
+                            nxt[i] = 0.0
+                        _pseudo_step(pqp[ib], pvp[ib], pp11, pp12, pp21, pp22, pb0q, pb0v, pb1q, pb1v, ptwo_zw,
+                                     pomega2, F[k, 0], F[k, 1], F[k, 2],
+                                     pknots[ib, slot_now[k]], pknots[ib, (slot_now[k] + 1) % 3],
+                                     psens[ib, slot_now[k]], psens[ib, (slot_now[k] + 1) % 3], al[k],
+                                     pknots[ib, slot[k]], pknots[ib, (slot[k] + 1) % 3], al_next[k],
+                                     True, pq[ib], pqd[ib], pfm[ib], res, 4 + 3 * k, nxt)
+                        for i in range(5):
+                            res[10 + 5 * k + i] += nxt[i]
                 out_rail[o, 0] = res[0]
                 out_rail[o, 1] = res[1]
                 out_rail[o, 2] = res[2]
@@ -903,21 +1033,29 @@ def advance(
                     vrc[k, 1] = a1
                     slope[k] = a2
                 for k in range(nw if npm else 0):
-                    for i in range(10):
-                        res[i] = 0.0
-                    _pseudo_step(pqp[k], pvp[k], pp11, pp12, pp21, pp22, pb0q, pb0v, pb1q, pb1v, ptwo_zw, pomega2,
-                                 F[k, 0], F[k, 1], F[k, 2],
-                                 pknots[k, slot_now[k]], pknots[k, (slot_now[k] + 1) % 3],
-                                 psens[k, slot_now[k]], psens[k, (slot_now[k] + 1) % 3], al[k],
-                                 pknots[k, slot_now[k]], pknots[k, (slot_now[k] + 1) % 3], al[k],
-                                 False, pq[k], pqd[k], pfm[k], res, 4, nxt)
-                    out_rail[o, 0] += res[0]
-                    out_rail[o, 1] += res[1]
-                    out_rail[o, 2] += res[2]
-                    dtrack += res[3]
-                    vrc[k, 0] += res[4]
-                    vrc[k, 1] += res[5]
-                    slope[k] += res[6]
+                    for b in range(3):
+                        ib = 3 * k + b
+                        if not (pact[ib, slot_now[k]] or pact[ib, (slot_now[k] + 1) % 3]):
+                            pq[ib, :] = pqp[ib]
+                            pqd[ib, :] = pvp[ib]
+                            pfm[ib, :] = 0.0
+                            pfrozen[ib] = 1
+                            continue
+                        for i in range(10):
+                            res[i] = 0.0
+                        _pseudo_step(pqp[ib], pvp[ib], pp11, pp12, pp21, pp22, pb0q, pb0v, pb1q, pb1v, ptwo_zw,
+                                     pomega2, F[k, 0], F[k, 1], F[k, 2],
+                                     pknots[ib, slot_now[k]], pknots[ib, (slot_now[k] + 1) % 3],
+                                     psens[ib, slot_now[k]], psens[ib, (slot_now[k] + 1) % 3], al[k],
+                                     pknots[ib, slot_now[k]], pknots[ib, (slot_now[k] + 1) % 3], al[k],
+                                     False, pq[ib], pqd[ib], pfm[ib], res, 4, nxt)
+                        out_rail[o, 0] += res[0]
+                        out_rail[o, 1] += res[1]
+                        out_rail[o, 2] += res[2]
+                        dtrack += res[3]
+                        vrc[k, 0] += res[4]
+                        vrc[k, 1] += res[5]
+                        slope[k] += res[6]
             # energy bookkeeping (rates at the end of the step, trapezoid in time)
             p_in = 0.0
             d_w = 0.0

@@ -78,17 +78,23 @@ def test_the_rail_sensor_sees_a_nearby_wheel_through_the_lumped_states(split):
         assert np.all(np.abs(diff) < 2.0), (d, diff)
 
 
-def _lumped_inputs(split_hz: float = 1000.0):
+def _lumped_inputs(split_hz: float = 1000.0, **sim):
     inp = load_config(None).rolling_inputs()
-    return dataclasses.replace(inp, simulation=dataclasses.replace(inp.simulation, lump_above_hz=split_hz))
+    return dataclasses.replace(inp, simulation=dataclasses.replace(inp.simulation, lump_above_hz=split_hz, **sim))
 
 
 def test_a_lumped_run_closes_its_energy_balance():
-    run = RollingRun(_lumped_inputs(), energy=True)
-    assert run.pq.shape == (2, run.lumped.n_pseudo)
+    """Over two joints: a side's own states left at the first are dropped (their energy
+    booked as dissipated) when the wheel reaches that side's rail again at the second."""
+    run = RollingRun(_lumped_inputs(start_arc_m=1.3), energy=True)
+    assert run.pq.shape == (6, run.lumped.n_pseudo)  # per wheel: shared, and each side of a joint
+    joints = run.joint_arcs
+    v = run.v
+    duration = 0.95
+    assert np.sum((joints > 1.3) & (joints < 1.3 + v * duration)) == 2
     e0 = run.stored_energy()
     run.energy[0:2] = 0.0
-    for _ in run.blocks(0.15):
+    for _ in run.blocks(duration):
         pass
     e_in, e_out = run.energy[0], run.energy[1]
     assert e_in > 0
