@@ -60,6 +60,9 @@ def main() -> None:
     t_prep = time.perf_counter() - t
     t = time.perf_counter()
     res = simulate(cfg.rolling_inputs(), args.duration)
+    # the machine's pace drifts by +-20 % between runs: three runs, the median reported
+    rtf = sorted([res.summary["real_time_factor"]]
+                 + [simulate(cfg.rolling_inputs(), args.duration).summary["real_time_factor"] for _ in range(2)])
     t_run = time.perf_counter() - t
     s = res.summary
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -122,6 +125,8 @@ def main() -> None:
                                                                                   lump_above_hz=1000.0))
     simulate(lump_inputs, 0.05)  # builds (and caches) the lumped tables
     lump = simulate(lump_inputs, args.duration)
+    lrtf = sorted([lump.summary["real_time_factor"]]
+                  + [simulate(lump_inputs, args.duration).summary["real_time_factor"] for _ in range(2)])
     ls = lump.summary
 
     def band(x, lo, hi):
@@ -150,10 +155,10 @@ def main() -> None:
         f"| modal basis, cold (Craig-Bampton modes to {cfg.simulation.modal_fmax_hz:.0f} Hz, one-off, cached) | {cold['s']:.0f} s, peak {cold['mb']:.0f} MB | - |",
         f"| preparation from the cache (basis, compiled kernel) | {t_prep:.1f} s | - |",
         f"| {args.duration:g} s simulated, two wheels, x/y/z | {s['wall_s']:.2f} s wall | - |",
-        f"| real-time factor | {s['real_time_factor']:.2f}x | >= 10x |",
+        f"| real-time factor (median of 3 runs; min-max) | {rtf[1]:.2f}x ({rtf[0]:.2f}-{rtf[2]:.2f}) | >= 10x |",
         f"| real-time factor, option `lump_above_hz = 1000` ({ls['track_modes']} exact modes; {n_p} lumped "
         f"oscillators per wheel and bank - shared, and each side of a joint - replace the "
-        f"{s['track_modes'] - ls['track_modes']} above 1 kHz) | {ls['real_time_factor']:.2f}x | - |",
+        f"{s['track_modes'] - ls['track_modes']} above 1 kHz) | {lrtf[1]:.2f}x ({lrtf[0]:.2f}-{lrtf[2]:.2f}) | - |",
         f"| lumped minus exact in 0.1-0.6 / 0.6-2 / 2-5 / 5-10 kHz: wheel 1 Fz | {d_fz} dB | - |",
         f"| the same, wheel 1 Fx | {d_fx} dB | - |",
         f"| the same, rail Z at sleeper 75 | {d_rail} dB | - |",

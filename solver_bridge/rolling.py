@@ -276,8 +276,8 @@ class RollingRun:
         for k in range(N_WHEELS):
             init_knots(k, int(self.knot_idx[k]), self.knot_m, C, tr.elem_start_m, tr.elem_length_m, tr.elem_nodes,
                        self.rail_shapes, tr.head_height_m, self.praw, self.pbank, self.pws, self.pwp, self.pnear,
-                       self.ltab, self.pitch, self.wts, self.nside, self.knots, self.pknots, self.pact, self.psens, self.mtab,
-                       self.joint_arcs, self.coherence, JOINT_RAMP_M)
+                       self.ltab, self.pitch, self.wts, self.nside, self.knots, self.pknots, self.pact, self.psens,
+                       self.mtab, self.joint_arcs, self.coherence, JOINT_RAMP_M)
             for sl, gq, gv in ((0, self.gq_a, self.gv_a), (1, self.gq_b, self.gv_b)):
                 knot_compliance(self.knots[k, sl], self.b1q, self.b1v, gq[k], gv[k], False)
                 for ib in range(3 * k, 3 * k + 3):

@@ -771,17 +771,18 @@ def init_knots(k, i0, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shape
 
 
 @njit(cache=True)
-def _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
-          elem_start, elem_len, elem_nodes, rail_shapes, head_h, gq_tab, gv_tab,
-          pknots, psens, ltab, mtab, pitch, pb1q, pb1v, praw, wts, nside, pbank, pact, joints, pws, pwp, pnear, coh, ramp_m):
-    """Advance wheel k by one step; on passing a knot, rotate its ring of three knot
-    shapes (the slot left behind still holds the shape the step being finished uses),
+def _pass_knots(k, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
+                elem_start, elem_len, elem_nodes, rail_shapes, head_h, gq_tab, gv_tab,
+                pknots, psens, ltab, mtab, pitch, pb1q, pb1v, praw, wts, nside, pbank, pact, joints, pws, pwp, pnear,
+                coh, ramp_m):
+    """Wheel k has passed one or more knots (its arc was advanced by the caller, who
+    calls this only then, so the step's hot path does not marshal these arguments):
+    rotate its ring of three knot shapes (the slot left behind still holds the shape the step being finished uses),
     the exact modes' and the lumped oscillators' alike. A knot's shape is the point
     shapes averaged over the contact patch (``wts`` over +-nside knots): the patch
     cannot follow a kink of the rail (a joint) more sharply than its own length, and
     without it the joint impacts grow as the knots get finer. The exact modes'
     compliance at the knot comes from the ring's table (:func:`compliance_table`)."""
-    s_arc[k] += v * dt
     while s_arc[k] >= (knot_idx[k] + 1) * knot_m:
         knot_idx[k] += 1
         slot[k] = (slot[k] + 1) % 3
@@ -799,7 +800,6 @@ def _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a
             for b in range(3):
                 if pact[3 * k + b, ns]:
                     knot_compliance(pknots[3 * k + b, ns], pb1q, pb1v, gq_b[k], gv_b[k], True)
-    return (s_arc[k] - knot_idx[k] * knot_m) / knot_m
 
 
 @njit(cache=True)
@@ -874,10 +874,13 @@ def advance(
     n_steps = n_out * sub
     # the first step: move, then predict from (q, qd, fm)
     for k in range(nw):
-        al[k] = _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
-                      elem_start, elem_len, elem_nodes, rail_shapes, head_h, gq_tab, gv_tab,
-                      pknots, psens, ltab, mtab, pitch, pb1q, pb1v, praw, wts, nside, pbank, pact, joints, pws, pwp, pnear,
-                      coh, ramp_m)
+        s_arc[k] += v * dt
+        if s_arc[k] >= (knot_idx[k] + 1) * knot_m:
+            _pass_knots(k, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
+                        elem_start, elem_len, elem_nodes, rail_shapes, head_h, gq_tab, gv_tab,
+                        pknots, psens, ltab, mtab, pitch, pb1q, pb1v, praw, wts, nside, pbank, pact, joints, pws, pwp,
+                        pnear, coh, ramp_m)
+        al[k] = (s_arc[k] - knot_idx[k] * knot_m) / knot_m
     _pass1(q, qd, fm, p11, p12, p21, p22, b0q, b0v, qp, vp, knots[0, slot[0]], knots[0, (slot[0] + 1) % 3], al[0],
            phi[0:3], acc5)
     ur[0, 0] = acc5[0]
@@ -968,10 +971,13 @@ def advance(
             last = step == n_steps - 1
             if not last:
                 for k in range(nw):
-                    al_next[k] = _move(k, v, dt, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
-                                       elem_start, elem_len, elem_nodes, rail_shapes, head_h, gq_tab, gv_tab,
-                                       pknots, psens, ltab, mtab, pitch, pb1q, pb1v, praw, wts, nside, pbank, pact, joints, pws, pwp, pnear,
-                      coh, ramp_m)
+                    s_arc[k] += v * dt
+                    if s_arc[k] >= (knot_idx[k] + 1) * knot_m:
+                        _pass_knots(k, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
+                                    elem_start, elem_len, elem_nodes, rail_shapes, head_h, gq_tab, gv_tab,
+                                    pknots, psens, ltab, mtab, pitch, pb1q, pb1v, praw, wts, nside, pbank, pact,
+                                    joints, pws, pwp, pnear, coh, ramp_m)
+                    al_next[k] = (s_arc[k] - knot_idx[k] * knot_m) / knot_m
                 k1 = 1 if nw > 1 else 0
                 _fused(qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, sensor_shape,
                        knots[0, slot_now[0]], knots[0, (slot_now[0] + 1) % 3], al[0],
