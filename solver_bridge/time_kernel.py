@@ -566,12 +566,22 @@ def _affine(A, x, B, f, d, out):
 
 
 @njit(cache=True, fastmath=True)
-def _bank_energy(q, qd, omega2):
-    """Energy of a bank of unit-mass oscillators, J."""
-    e = 0.0
-    for m in range(q.size):
-        e += qd[m] * qd[m] + omega2[m] * q[m] * q[m]
-    return 0.5 * e
+def _drop_bank(q, qd, omega2, energy):
+    """Set a bank of unit-mass oscillators to rest, its energy (J) booked as dissipated
+    (energy[1]) when the energy account is kept."""
+    if energy[11] > 0.0:
+        e = 0.0
+        for m in range(q.size):
+            e += qd[m] * qd[m] + omega2[m] * q[m] * q[m]
+        energy[1] += 0.5 * e
+    q[:] = 0.0
+    qd[:] = 0.0
+
+
+@njit(cache=True)
+def _loaded(pact, ib, s):
+    """Whether the patch loads bank ib over the step between knot slots s and s + 1."""
+    return pact[ib, s] != 0 or pact[ib, (s + 1) % 3] != 0
 
 
 @njit(cache=True)
@@ -905,11 +915,9 @@ def advance(
         for k in range(nw):
             for b in range(3):
                 ib = 3 * k + b
-                if pact[ib, slot[k]] or pact[ib, (slot[k] + 1) % 3]:
+                if _loaded(pact, ib, slot[k]):
                     if pfrozen[ib]:
-                        energy[1] += _bank_energy(pq[ib], pqd[ib], pomega2) if energy[11] > 0.0 else 0.0
-                        pq[ib, :] = 0.0
-                        pqd[ib, :] = 0.0
+                        _drop_bank(pq[ib], pqd[ib], pomega2, energy)
                         pfm[ib, :] = 0.0
                         pfrozen[ib] = 0
                     _pass1(pq[ib], pqd[ib], pfm[ib], pp11, pp12, pp21, pp22, pb0q, pb0v, pqp[ib], pvp[ib],
@@ -988,16 +996,14 @@ def advance(
                 for k in range(nw if npm else 0):
                     for b in range(3):
                         ib = 3 * k + b
-                        now = pact[ib, slot_now[k]] or pact[ib, (slot_now[k] + 1) % 3]
-                        if not now and not (pact[ib, slot[k]] or pact[ib, (slot[k] + 1) % 3]):
+                        now = _loaded(pact, ib, slot_now[k])
+                        if not now and not _loaded(pact, ib, slot[k]):
                             pfrozen[ib] = 1  # out of the patch: its states wait, unchanged
                             continue
                         if not now and pfrozen[ib]:
                             # the patch reaches this bank's rail at the next step: the rail there
                             # starts at rest (what it held is dissipated, not carried over)
-                            energy[1] += _bank_energy(pqp[ib], pvp[ib], pomega2) if energy[11] > 0.0 else 0.0
-                            pqp[ib, :] = 0.0
-                            pvp[ib, :] = 0.0
+                            _drop_bank(pqp[ib], pvp[ib], pomega2, energy)
                             pfrozen[ib] = 0
                         for i in range(5):
                             nxt[i] = 0.0
@@ -1041,7 +1047,7 @@ def advance(
                 for k in range(nw if npm else 0):
                     for b in range(3):
                         ib = 3 * k + b
-                        if not (pact[ib, slot_now[k]] or pact[ib, (slot_now[k] + 1) % 3]):
+                        if not _loaded(pact, ib, slot_now[k]):
                             pq[ib, :] = pqp[ib]
                             pqd[ib, :] = pvp[ib]
                             pfm[ib, :] = 0.0
