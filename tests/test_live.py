@@ -284,6 +284,8 @@ def test_replay_sends_the_recorded_bytes_in_order_with_the_recorded_timing(recor
         r = subprocess.run([*VTRACK, "replay", str(recorded_run), "--connect", ep, "--lossless", "--json"],
                            capture_output=True, text=True, timeout=120)
         assert r.returncode == 0, r.stderr
+        assert json.loads(r.stdout)["latency_qos"] in ("held", "unavailable: /dev/cpu_dma_latency: Permission denied",
+                                                       "unavailable: /dev/cpu_dma_latency: No such file or directory")
         time.sleep(0.5)
     finally:
         stats = _probe_result(probe)
@@ -297,8 +299,8 @@ def test_replay_sends_the_recorded_bytes_in_order_with_the_recorded_timing(recor
     gaps_rx = np.diff([o[2] for o in order])
     gaps_rec = np.diff([lt for _t, _h, lt in recorded]) / 1e9
     err_ms = np.abs(gaps_rx - gaps_rec) * 1e3
-    # gaps as the subscriber sees them (its own scheduling included); p99 and max on a
-    # quiet machine are in BENCHMARKS.md (bench/replay.py)
+    # gaps as the subscriber sees them (its own scheduling and the VM's stalls included);
+    # p99 and max over many runs are in BENCHMARKS.md (bench/replay_timing.py)
     assert np.median(err_ms) < 0.3 and np.percentile(err_ms, 95) < 1.0, np.percentile(err_ms, [50, 95, 99, 100])
 
 

@@ -3,8 +3,11 @@
 Same keys (``vtrack/<rig>/<run>/<instrument>``) and the very bytes of the file, in the
 file's log-time order, each message at its recorded time offset divided by
 ``speed``: a monitor or a DAQ test cannot tell a replay from a live run. Timing: the
-loop sleeps to 2 ms before a message's due time and spins the rest, so the
-inter-message gaps hold to well under a millisecond on an idle machine.
+loop sleeps to 2 ms before a message's due time and spins the rest, so its puts keep
+the recorded gaps to hundredths of a millisecond; what a subscriber sees adds the bus's
+delivery, whose tail on a virtual machine is mostly the host waking a halted vCPU, so
+the replay holds a zero wake-up latency request for its duration where the OS allows it
+(:mod:`twin.latency_qos`).
 """
 
 from __future__ import annotations
@@ -16,13 +19,16 @@ from typing import Any
 
 from recordings.mcap_file import Recording, RecordingError
 from twin.bus import DEFAULT_ENDPOINT, instrument_key, open_session
+from twin.latency_qos import LatencyQos
 
 
 def replay(path: Path, speed: float = 1.0, loop: bool = False, rig: str | None = None, run: str | None = None,
            listen: list[str] | None = None, connect: list[str] | None = None, progress: bool = True,
-           lossless: bool = False) -> dict[str, Any]:
+           lossless: bool = False, latency_qos: bool = True) -> dict[str, Any]:
     """Publish ``path``; ``lossless`` publishes with ``BLOCK`` (a slow subscriber then
-    slows the replay instead of losing blocks: for DAQ tests that must see every block)."""
+    slows the replay instead of losing blocks: for DAQ tests that must see every block);
+    ``latency_qos`` holds the CPUs out of halt while replaying (summary ``latency_qos``
+    says whether the OS granted it)."""
     import zenoh
 
     if not 0.01 <= speed <= 1000:
@@ -51,7 +57,10 @@ def replay(path: Path, speed: float = 1.0, loop: bool = False, rig: str | None =
     late = []
     n = 0
     passes = 0
+    qos = LatencyQos(0)
     try:
+        if latency_qos:
+            qos.acquire()
         while True:
             wall0 = time.monotonic()
             last_print = wall0
@@ -74,10 +83,11 @@ def replay(path: Path, speed: float = 1.0, loop: bool = False, rig: str | None =
     except KeyboardInterrupt:
         pass
     finally:
+        qos.release()
         session.close()
     late_ms = sorted(x * 1e3 for x in late)
     return {"file": str(path), "lossless": lossless, "rig": rig, "run": run, "messages": n, "passes": passes, "span_s": span_s,
-            "speed": speed, "late_ms_median": late_ms[len(late_ms) // 2] if late_ms else None,
+            "speed": speed, "latency_qos": qos.status, "late_ms_median": late_ms[len(late_ms) // 2] if late_ms else None,
             "late_ms_max": late_ms[-1] if late_ms else None,
             "late_ms_p99": late_ms[int(0.99 * (len(late_ms) - 1))] if late_ms else None,
             "late_max_at": int(max(range(len(late)), key=late.__getitem__)) if late else None}
