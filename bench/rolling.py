@@ -117,31 +117,45 @@ def main() -> None:
     fig.tight_layout()
     fig.savefig(out / "rolling_sleeper_passing.png", dpi=120)
 
-    # the option: track modes above 1 kHz lumped per contact (solver_bridge.lumping)
+    # the option: track modes above a split lumped per contact (solver_bridge.lumping)
     import dataclasses
-
-    lump_inputs = cfg.rolling_inputs()
-    lump_inputs = dataclasses.replace(lump_inputs, simulation=dataclasses.replace(lump_inputs.simulation,
-                                                                                  lump_above_hz=1000.0))
-    simulate(lump_inputs, 0.05)  # builds (and caches) the lumped tables
-    lump = simulate(lump_inputs, args.duration)
-    lrtf = sorted([lump.summary["real_time_factor"]]
-                  + [simulate(lump_inputs, args.duration).summary["real_time_factor"] for _ in range(2)])
-    ls = lump.summary
 
     def band(x, lo, hi):
         f, p = welch(x - x.mean(), fs, nperseg=8192)
         return 10 * np.log10(p[(f >= lo) & (f < hi)].sum())
 
-    la = lump.arrays
-    def diff(key, c, lo, hi):
-        return band(la[key][:, c], lo, hi) - band(a[key][:, c], lo, hi)
-
     bands = ((100, 600), (600, 2000), (2000, 5000), (5000, 10000))
-    d_fz = " / ".join(f"{diff('w1_contact_force', 2, lo, hi):+.1f}" for lo, hi in bands)
-    d_fx = " / ".join(f"{diff('w1_contact_force', 0, lo, hi):+.1f}" for lo, hi in bands)
-    d_rail = " / ".join(f"{diff('rail_accel_s075', 2, lo, hi):+.1f}" for lo, hi in bands)
-    n_p = ls["lumped_oscillators_per_wheel"]
+    lumped_rows = []
+    for split_hz in (1000.0, 2000.0):
+        lump_inputs = cfg.rolling_inputs()
+        lump_inputs = dataclasses.replace(lump_inputs, simulation=dataclasses.replace(lump_inputs.simulation,
+                                                                                      lump_above_hz=split_hz))
+        simulate(lump_inputs, 0.05)  # builds (and caches) the lumped tables
+        lump = simulate(lump_inputs, args.duration)
+        lrtf = sorted([lump.summary["real_time_factor"]]
+                      + [simulate(lump_inputs, args.duration).summary["real_time_factor"] for _ in range(2)])
+        ls = lump.summary
+        la = lump.arrays
+
+        def diff(key, c, lo, hi, la=la):
+            return band(la[key][:, c], lo, hi) - band(a[key][:, c], lo, hi)
+
+        def row(key, c):
+            return " / ".join(f"{diff(key, c, lo, hi):+.1f}" for lo, hi in bands)
+
+        n_p = ls["lumped_oscillators_per_wheel"]
+        k_hz = f"{split_hz / 1000:g} kHz"
+        lumped_rows += [
+            f"| real-time factor, option `lump_above_hz = {split_hz:.0f}` ({ls['track_modes']} exact modes; {n_p} lumped "
+            f"oscillators per wheel and bank - shared, and each side of a joint - replace the "
+            f"{s['track_modes'] - ls['track_modes']} above {k_hz}) | {lrtf[1]:.2f}x ({lrtf[0]:.2f}-{lrtf[2]:.2f}) | - |",
+            f"| split {k_hz}, lumped minus exact in 0.1-0.6 / 0.6-2 / 2-5 / 5-10 kHz: wheel 1 Fz | "
+            f"{row('w1_contact_force', 2)} dB | - |",
+            f"| the same, wheel 1 Fy | {row('w1_contact_force', 1)} dB | - |",
+            f"| the same, wheel 1 Fx | {row('w1_contact_force', 0)} dB | - |",
+            f"| the same, wheel 1 acceleration Z | {row('w1_wheel_accel', 2)} dB | - |",
+            f"| the same, rail Z at sleeper 75 | {row('rail_accel_s075', 2)} dB | - |",
+        ]
     lines = [
         "## Rolling simulation (issue 3)",
         "",
@@ -156,12 +170,7 @@ def main() -> None:
         f"| preparation from the cache (basis, compiled kernel) | {t_prep:.1f} s | - |",
         f"| {args.duration:g} s simulated, two wheels, x/y/z | {s['wall_s']:.2f} s wall | - |",
         f"| real-time factor (median of 3 runs; min-max) | {rtf[1]:.2f}x ({rtf[0]:.2f}-{rtf[2]:.2f}) | >= 10x |",
-        f"| real-time factor, option `lump_above_hz = 1000` ({ls['track_modes']} exact modes; {n_p} lumped "
-        f"oscillators per wheel and bank - shared, and each side of a joint - replace the "
-        f"{s['track_modes'] - ls['track_modes']} above 1 kHz) | {lrtf[1]:.2f}x ({lrtf[0]:.2f}-{lrtf[2]:.2f}) | - |",
-        f"| lumped minus exact in 0.1-0.6 / 0.6-2 / 2-5 / 5-10 kHz: wheel 1 Fz | {d_fz} dB | - |",
-        f"| the same, wheel 1 Fx | {d_fx} dB | - |",
-        f"| the same, rail Z at sleeper 75 | {d_rail} dB | - |",
+        *lumped_rows,
         f"| peak memory of the run (max RSS, basis cached) | {peak_mb:.0f} MB | <= 2048 MB |",
         f"| P2 (linear model at the contact) | {f_p2:.0f} Hz | - |",
         "",

@@ -31,9 +31,14 @@ side's own; within ``JOINT_RAMP_M`` of a joint the receptance is split between t
 that two points across the joint keep the cluster's coherence and every point its whole
 point receptance (kernel: ``_lumped_raw``, ``_lumped_knot``). A side's own bank that
 the patch leaves is frozen and, when the wheel reaches that side's rail again, dropped
-(its energy booked as dissipated). Measured (2 s nominal run, lumped minus exact):
-Fz, Fy, rail and wheel Z within 1 dB in every band 0.1-10 kHz but Fz 5-10 kHz of wheel
-2 (+1.2 dB); Fx 0.6-2 kHz +3.6 dB.
+(its energy booked as dissipated). The coherence is fitted per oscillator, so per
+direction (:func:`joint_coherence`). Measured (4 s nominal run, lumped minus exact, in
+0.1-0.6 / 0.6-2 / 2-5 / 5-10 kHz): Fz and Fy within 0.8 dB, wheel accelerations within
+1.0 dB, Fx +0.4 / +2.7 / -0.2 / +0.2 dB. The Fx excess is the joint impact itself
+(500-1100 Hz, within 10 mm of a joint, 50 % more than the exact modes; elsewhere
+within 1.2 dB) and goes with a split at 2 kHz (every force band within 1.1 dB). The
+rail sensor, metres from the wheels most of the time, is within 1 dB at the split
+and up to 4 dB off (x, y) above 2 kHz.
 
 Tables of L (``shapes``) and M (``sensor``) are tabulated every ``pitch_m`` round the
 ring and interpolated linearly (the shapes vary over a wavelength, 0.1 m and more).
@@ -162,7 +167,7 @@ def lumped_track(track: ModalTrack, split_hz: float, sensor_arc_m: float, rel_wi
             Sj = S[:, :, cj]
             R = np.einsum("nim,njm->nij", Sj, Sj)
             tr3 = np.trace(R, axis1=1, axis2=2)
-            R = R + (1e-6 * tr3 + 1e-300)[:, None, None] * np.eye(3)
+            R = R + (1e-6 * tr3 + 1e-300)[:, None, None] * np.eye(3)  # as in _sqrt_psd
             # the symmetric square root: the one factor that is a smooth function of R
             # alone (a Cholesky factor's columns swing where a diagonal entry is small,
             # and a moving wheel reads that swing as a spurious excitation)
@@ -186,25 +191,46 @@ def lumped_track(track: ModalTrack, split_hz: float, sensor_arc_m: float, rel_wi
     return out
 
 
+def _sqrt_psd(R: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Symmetric square roots of a stack of 3 x 3 residues (regularised as in the tables)."""
+    R = R + (1e-6 * np.trace(R, axis1=1, axis2=2) + 1e-300)[:, None, None] * np.eye(3)
+    lam, V = np.linalg.eigh(R)
+    return np.einsum("nij,nj,nkj->nik", V, np.sqrt(np.maximum(lam, 0.0)), V)
+
+
 def joint_coherence(track: ModalTrack, split_hz: float, joint_arcs_m: NDArray[np.float64], rel_width: float = 0.1,
                     n_damping: int = 3, gap_m: float = 5e-4) -> NDArray[np.float64]:
-    """(P,) each lumped oscillator's coherence across the rail joints: for its cluster,
-    tr R(a, b) / sqrt(tr R(a, a) tr R(b, b)) with a, b the rail heads ``gap_m`` either
-    side of a joint (summed over the joints), R(a, b) = sum_m phi_m(a) phi_m(b)^T. One on a
-    continuous rail; across the rig's joints it ranges from about 0.9 (clusters near
-    1 kHz) through 0 (most above 2 kHz) to -0.75, so neither one set of lumped states
-    for both sides (coherence 1) nor independent sets (0) is right."""
+    """(P,) each lumped oscillator's coherence r across the rail joints.
+
+    With a and b the rail heads ``gap_m`` either side of a joint, the exact cross-residue
+    of a cluster is R(a, b) = sum_m phi_m(a) phi_m(b)^T, the lumped one
+    sum_d r_d L_d(a) L_d(b)^T (L_d: column d of the cluster's factor, one oscillator;
+    only the shared bank reaches across). The three r_d are the least-squares fit of
+    the nine entries, each scaled by its point residues sqrt(R_ii(a) R_jj(b)) so that
+    every direction counts (the fit is over all the joints), clipped to [-1, 1].
+
+    Per oscillator, not per cluster: the longitudinal coherence is not the vertical
+    one (near 1 kHz z 1.0 with x -0.2, at 1.3 kHz z 0.7 with x -0.4), and a cluster's
+    one coherence, the trace ratio, is that of its largest direction (mostly lateral):
+    with it Fz 5-10 kHz came out 1.0 dB and Fx 1.8 dB above the exact modes, with
+    these 0.1 and 0.2 dB. One on a continuous rail."""
     groups = clusters(track, split_hz, rel_width, n_damping)
     out = np.ones(3 * len(groups))
     J = np.asarray(joint_arcs_m, float)
     if J.size == 0:
         return out
     for j, g in enumerate(groups):
-        A = head_shapes_at(track, J - gap_m, g)
+        A = head_shapes_at(track, J - gap_m, g)  # (joints, 3, modes of the cluster)
         B = head_shapes_at(track, J + gap_m, g)
-        num = float(np.einsum("nim,nim->", A, B))
-        den = float(np.sum(np.sqrt(np.einsum("nim,nim->n", A, A) * np.einsum("nim,nim->n", B, B))))
-        out[3 * j:3 * j + 3] = np.clip(num / den, -1.0, 1.0) if den > 0 else 1.0
+        Ra = np.einsum("nim,njm->nij", A, A)
+        Rb = np.einsum("nim,njm->nij", B, B)
+        scale = 1.0 / np.sqrt(np.einsum("nii->ni", Ra)[:, :, None] * np.einsum("nii->ni", Rb)[:, None, :] + 1e-300)
+        target = np.einsum("nim,njm->nij", A, B) * scale
+        La = _sqrt_psd(Ra)
+        Lb = _sqrt_psd(Rb)
+        basis = np.einsum("nid,njd->nijd", La, Lb) * scale[..., None]  # (joints, 3, 3, oscillator)
+        r, *_ = np.linalg.lstsq(basis.reshape(-1, 3), target.reshape(-1), rcond=None)
+        out[3 * j:3 * j + 3] = np.clip(r, -1.0, 1.0)
     return out
 
 

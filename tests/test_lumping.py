@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy.signal import welch
 
-from solver_bridge.lumping import lumped_receptance, lumped_sensor_transfer, lumped_track
+from solver_bridge.lumping import joint_coherence, lumped_receptance, lumped_sensor_transfer, lumped_track
 from solver_bridge.rolling import RollingRun, simulate
 from solver_bridge.track_modal import modal_track
 from solver_bridge.track_model import assemble
@@ -76,6 +76,42 @@ def test_the_rail_sensor_sees_a_nearby_wheel_through_the_lumped_states(split):
         lumped = lumped_sensor_transfer(lt, sensor_arc + d, tr.circumference_m, F_HZ)
         diff = _band_diff_db(exact[:, 2, 2], lumped[:, 2, 2])[2:]  # above the split
         assert np.all(np.abs(diff) < 2.0), (d, diff)
+
+
+def test_the_coherence_across_a_joint_is_fitted_per_direction(split):
+    """Two rail heads 1 mm apart across each joint: the lumped cross-receptance (only the
+    shared bank reaches across, sum_p r_p L_p(a) h_p L_p(b)^T) against the exact modes',
+    as a mean squared complex error over 1-10 kHz normalised by the two point
+    receptances, per direction. Measured: x/y/z 0.006 / 0.019 / 0.030 with r fitted per
+    oscillator; a cluster's one coherence (its trace ratio) gave 0.071 / 0.016 / 0.058,
+    independent sides (r = 0) 0.009 / 0.061 / 0.207, one set for both (r = 1) 0.6-0.7."""
+    tr, lt, _ = split
+    joints = np.asarray(assemble(load_config(None).rolling_inputs().track).mesh.joint_arc_m, float)
+    coh = joint_coherence(tr, lt.split_hz, joints)
+    assert coh.shape == (lt.n_pseudo,) and np.all(np.abs(coh) <= 1.0)
+    assert np.all(joint_coherence(tr, lt.split_hz, np.zeros(0)) == 1.0)  # continuous rail
+    hi = np.setdiff1d(np.arange(tr.n_modes), lt.low)
+    f = F_HZ[F_HZ >= lt.split_hz]
+    w = 2 * np.pi * f[:, None]
+    h_exact = 1.0 / (tr.omega[hi] ** 2 - w**2 + 2j * tr.zeta[hi] * tr.omega[hi] * w)
+    h_lumped = 1.0 / (lt.omega**2 - w**2 + 2j * lt.zeta * lt.omega * w)
+
+    def error(r):
+        e = np.zeros(3)
+        for j in joints:
+            a, b = j - 5e-4, j + 5e-4
+            sa, sb = tr.head_shape(a)[:, hi], tr.head_shape(b)[:, hi]
+            cross = np.einsum("im,fm,im->fi", sa, h_exact, sb)
+            point = np.abs(np.einsum("im,fm,im->fi", sa, h_exact, sa) * np.einsum("im,fm,im->fi", sb, h_exact, sb))
+            La, Lb = lt.at(lt.shapes, a, tr.circumference_m), lt.at(lt.shapes, b, tr.circumference_m)
+            model = np.einsum("ip,fp,ip->fi", La, h_lumped * r, Lb)
+            e += np.mean(np.abs(model - cross) ** 2 / point, axis=0) / joints.size
+        return e
+
+    fitted, apart, together = error(coh), error(0.0 * coh), error(1.0 + 0.0 * coh)
+    assert np.all(fitted < 0.05), fitted
+    assert np.all(fitted < together / 10), (fitted, together)
+    assert fitted[2] < apart[2] / 3 and fitted[1] < apart[1] / 2, (fitted, apart)
 
 
 def _lumped_inputs(split_hz: float = 1000.0, **sim):
