@@ -303,21 +303,77 @@ def _update_sensor(ph, F, qp, vp, b1q, b1v, two_zw, omega2, sensor, fm, q, qd, o
 
 
 @njit(cache=True, fastmath=True)
+def _energy_rates(qp, vp, b1q, b1v, two_zw, a0, b0, al0, a1, b1, al1, F, res):
+    """The energy account's track terms at the end of the step (before :func:`_fused`
+    overwrites the predicted state): res[3] the track's damping power, res[4:7] wheel 0
+    (rail velocity x, y at the contact, slope numerator), res[7:10] wheel 1."""
+    f00 = F[0, 0]
+    f01 = F[0, 1]
+    f02 = F[0, 2]
+    f10 = F[1, 0]
+    f11 = F[1, 1]
+    f12 = F[1, 2]
+    A00 = a0[0]
+    A01 = a0[1]
+    A02 = a0[2]
+    B00 = b0[0]
+    B01 = b0[1]
+    B02 = b0[2]
+    A10 = a1[0]
+    A11 = a1[1]
+    A12 = a1[2]
+    B10 = b1[0]
+    B11 = b1[1]
+    B12 = b1[2]
+    dmp = 0.0
+    w0x = 0.0
+    w0y = 0.0
+    sl0 = 0.0
+    w1x = 0.0
+    w1y = 0.0
+    sl1 = 0.0
+    for m in range(qp.size):
+        h00 = A00[m] + al0 * (B00[m] - A00[m])
+        h01 = A01[m] + al0 * (B01[m] - A01[m])
+        h02 = A02[m] + al0 * (B02[m] - A02[m])
+        h10 = A10[m] + al1 * (B10[m] - A10[m])
+        h11 = A11[m] + al1 * (B11[m] - A11[m])
+        h12 = A12[m] + al1 * (B12[m] - A12[m])
+        f = -(h00 * f00 + h01 * f01 + h02 * f02 + h10 * f10 + h11 * f11 + h12 * f12)
+        q = qp[m] + b1q[m] * f
+        v = vp[m] + b1v[m] * f
+        dmp += two_zw[m] * v * v
+        w0x += h00 * v
+        w0y += h01 * v
+        sl0 += (B02[m] - A02[m]) * q
+        w1x += h10 * v
+        w1y += h11 * v
+        sl1 += (B12[m] - A12[m]) * q
+    res[3] = dmp
+    res[4] = w0x
+    res[5] = w0y
+    res[6] = sl0
+    res[7] = w1x
+    res[8] = w1y
+    res[9] = sl1
+
+
+@njit(cache=True, fastmath=True)
 def _fused(qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, sensor,
            a0, b0, al0, a1, b1, al1, c0, d0, be0, c1, d1, be1, F, res):
     """One pass over the modes that ends step n and predicts step n + 1.
 
     Ends step n: modal force from both contacts' forces ``F`` through the step's
     interpolated shapes (wheel 0: a0 + al0 (b0 - a0), wheel 1 likewise), the state
-    (qp, vp) + B1 f, the rail sensor's acceleration, the track's damping power and the
-    contact-point velocities and slopes of the energy account. Predicts step n + 1:
+    (qp, vp) + B1 f and the rail sensor's acceleration. Predicts step n + 1:
     (qp, vp) <- P (q, v) + B0 f in place, and the next contact points' displacements
     and velocities through (c + be (d - c)). Reading the knot shapes once for both
     halves (they are the same arrays unless a knot was passed) is what makes this
-    pass cheaper than separate update and predict passes.
+    pass cheaper than separate update and predict passes. The energy account's terms
+    are not here but in :func:`_energy_rates`, called before it only when the account
+    is kept: they were a third of this loop's arithmetic.
 
-    res: [0:3] sensor acceleration, [3] damping power, [4:7] wheel 0 (vrx, vry, slope
-    numerator), [7:10] wheel 1, [10:15] wheel 0 next (ux, uy, uz, vx, vy), [15:20]
+    res: [0:3] sensor acceleration, [10:15] wheel 0 next (ux, uy, uz, vx, vy), [15:20]
     wheel 1 next."""
     f00 = F[0, 0]
     f01 = F[0, 1]
@@ -355,13 +411,6 @@ def _fused(qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, senso
     ra0 = 0.0
     ra1 = 0.0
     ra2 = 0.0
-    dmp = 0.0
-    w0x = 0.0
-    w0y = 0.0
-    sl0 = 0.0
-    w1x = 0.0
-    w1y = 0.0
-    sl1 = 0.0
     u00 = 0.0
     u01 = 0.0
     u02 = 0.0
@@ -382,17 +431,10 @@ def _fused(qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, senso
         f = -(h00 * f00 + h01 * f01 + h02 * f02 + h10 * f10 + h11 * f11 + h12 * f12)
         q = qp[m] + b1q[m] * f
         v = vp[m] + b1v[m] * f
-        dmp += two_zw[m] * v * v
         acc = f - two_zw[m] * v - omega2[m] * q
         ra0 += s0[m] * acc
         ra1 += s1[m] * acc
         ra2 += s2[m] * acc
-        w0x += h00 * v
-        w0y += h01 * v
-        sl0 += (B02[m] - A02[m]) * q
-        w1x += h10 * v
-        w1y += h11 * v
-        sl1 += (B12[m] - A12[m]) * q
         qn = p11[m] * q + p12[m] * v + b0q[m] * f
         vn = p21[m] * q + p22[m] * v + b0v[m] * f
         qp[m] = qn
@@ -416,13 +458,6 @@ def _fused(qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, senso
     res[0] = ra0
     res[1] = ra1
     res[2] = ra2
-    res[3] = dmp
-    res[4] = w0x
-    res[5] = w0y
-    res[6] = sl0
-    res[7] = w1x
-    res[8] = w1y
-    res[9] = sl1
     res[10] = u00
     res[11] = u01
     res[12] = u02
@@ -987,6 +1022,13 @@ def advance(
                                     joints, pws, pwp, pnear, coh, ramp_m)
                     al_next[k] = (s_arc[k] - knot_idx[k] * knot_m) / knot_m
                 k1 = 1 if nw > 1 else 0
+                if energy[11] > 0.0:
+                    _energy_rates(qp, vp, b1q, b1v, two_zw, knots[0, slot_now[0]], knots[0, (slot_now[0] + 1) % 3], al[0],
+                                  knots[k1, slot_now[k1]], knots[k1, (slot_now[k1] + 1) % 3], al[k1] if nw > 1 else 0.0,
+                                  F, res)
+                else:
+                    for i in range(3, 10):
+                        res[i] = 0.0
                 _fused(qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, sensor_shape,
                        knots[0, slot_now[0]], knots[0, (slot_now[0] + 1) % 3], al[0],
                        knots[k1, slot_now[k1]], knots[k1, (slot_now[k1] + 1) % 3], al[k1] if nw > 1 else 0.0,
