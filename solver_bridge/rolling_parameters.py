@@ -142,9 +142,9 @@ class Simulation:
     modal_fmax_hz: float = param(12000.0, unit="Hz", lo=500.0, hi=20000.0, doc="highest track mode kept")
     lump_above_hz: float = param(
         0.0, unit="Hz", lo=0.0, hi=20000.0,
-        doc="track modes above this are lumped into a few oscillators per contact (solver_bridge.lumping; about 1.5x "
-            "faster at 1000 Hz, force and rail bands within about 1 dB of the exact modes, Fx 0.6-2 kHz 3.6 dB high); "
-            "0: every mode exact")
+        doc="track modes above this are lumped into a few oscillators per contact (solver_bridge.lumping; about 1.4x "
+            "faster at 1000 or 2000 Hz; at 2000 Hz every force band within 1 dB of the exact modes, at 1000 Hz Fx "
+            "0.6-2 kHz 2.7 dB high; the rail sensor 2-7 dB off above 3 kHz); 0: every mode exact")
     rail_share_min: float = param(
         0.02, lo=0.0, hi=1.0, doc="modes whose kinetic energy in the rail is below this share are dropped"
     )
