@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import platform
 import socket
 import subprocess
@@ -70,24 +69,12 @@ def main() -> None:
                    "--json"])
     with Recording(d / "a.mcap") as r:
         n_msgs = sum(i.n_messages for i in r.instruments.values())
-    # replay at speed 1 of the first 5 s, gaps as a subscriber process sees them
-    from recordings.block_schema import decode  # noqa: F401  (the probe decodes)
+    # replay at speed 1 of the first 5 s, gaps as a subscriber process sees them (many runs: replay_timing.py)
+    from replay_timing import replay_gap_errors
 
     short = d / "short.mcap"
     record_simulation(cfg, 5.0, short, "short")
-    ep = f"tcp/127.0.0.1:{_port()}"
-    probe = subprocess.Popen([sys.executable, str(ROOT / "tests" / "bus_probe.py"), ep, "vtrack1"],
-                             stdout=subprocess.PIPE, text=True, cwd=ROOT, env={"PYTHONPATH": str(ROOT), "PATH": ""})
-    assert probe.stdout.readline().strip() == "ready"
-    subprocess.run([*VTRACK, "replay", str(short), "--connect", ep, "--lossless", "--json"], check=True,
-                   capture_output=True, cwd=ROOT)
-    time.sleep(0.5)
-    probe.terminate()
-    stats = json.loads(probe.communicate(timeout=60)[0].strip().splitlines()[-1])
-    order = stats.pop("_order")
-    with Recording(short) as r:
-        lts = [lt for _t, lt, _d in r.messages()]
-    err = np.abs(np.diff([o[2] for o in order]) - np.diff(lts) / 1e9) * 1e3
+    err, _gaps, _summary = replay_gap_errors(short, latency_qos=True)
     t_cmp = _timed([*VTRACK, "compare", str(d / "a.mcap"), str(d / "b.mcap"), "--out", str(d / "cmp")])
     lines = [
         "## Measured data (issue 6)",
@@ -112,7 +99,7 @@ def main() -> None:
         f"| `vtrack compare` of two {args.duration:g} s recordings (5 instruments x 3 axes, PNG + JSON + HTML) | - | "
         f"{t_cmp:.1f} s | - | - |",
         "",
-        f"Replay at `--speed 1` (5 s, {len(order)} messages, subscriber in another process): inter-message gap error "
+        f"Replay at `--speed 1` (5 s, {err.size + 1} messages, subscriber in another process): inter-message gap error "
         f"median {np.median(err):.3f} ms, p99 {np.percentile(err, 99):.3f} ms, max {err.max():.3f} ms (target: within "
         "1 ms).",
         "",

@@ -37,8 +37,9 @@ def _port() -> int:
         return s.getsockname()[1]
 
 
-def _replay_once(rec: Path, qos: bool) -> tuple[np.ndarray, np.ndarray, dict]:
-    """(gap error ms per consecutive pair, recorded gap s, replay summary)."""
+def replay_gap_errors(rec: Path, latency_qos: bool = True) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Replay ``rec`` at ``--speed 1`` to a probe process: (|gap error| ms per consecutive
+    pair in arrival order, recorded gap s, the replay's summary)."""
     from recordings.mcap_file import Recording
 
     ep = f"tcp/127.0.0.1:{_port()}"
@@ -46,7 +47,7 @@ def _replay_once(rec: Path, qos: bool) -> tuple[np.ndarray, np.ndarray, dict]:
                              stdout=subprocess.PIPE, text=True, cwd=ROOT, env={"PYTHONPATH": str(ROOT), "PATH": ""})
     assert probe.stdout.readline().strip() == "ready"
     r = subprocess.run([*VTRACK, "replay", str(rec), "--connect", ep, "--lossless", "--json",
-                        *([] if qos else ["--no-latency-qos"])], check=True, capture_output=True, text=True, cwd=ROOT)
+                        *([] if latency_qos else ["--no-latency-qos"])], check=True, capture_output=True, text=True, cwd=ROOT)
     time.sleep(0.5)
     probe.terminate()
     stats = json.loads(probe.communicate(timeout=60)[0].strip().splitlines()[-1])
@@ -88,7 +89,7 @@ def main() -> None:
         status = ""
         for _ in range(args.runs):
             for qos in (True, False):
-                err, rec_gap, summary = _replay_once(rec, qos)
+                err, rec_gap, summary = replay_gap_errors(rec, qos)
                 res[qos].append((err, rec_gap))
                 if qos:
                     status = summary["latency_qos"]
