@@ -74,7 +74,7 @@ def main() -> None:
 
     short = d / "short.mcap"
     record_simulation(cfg, 5.0, short, "short")
-    err, _gaps, _summary = replay_gap_errors(short, latency_qos=True)
+    err, _gaps, _summary = replay_gap_errors(short)
     t_cmp = _timed([*VTRACK, "compare", str(d / "a.mcap"), str(d / "b.mcap"), "--out", str(d / "cmp")])
     lines = [
         "## Measured data (issue 6)",

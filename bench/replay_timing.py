@@ -3,8 +3,8 @@
 Run: ``.venv/bin/python bench/replay_timing.py [--duration 10] [--runs 6]``. Records
 ``--duration`` s of the nominal twin, then replays it at ``--speed 1`` ``--runs`` times
 to ``tests/bus_probe.py`` (a zenoh router in its own process stamping each sample on
-arrival), alternating the replay's default (wake-up latency request held, see
-``twin.latency_qos``) with ``--no-latency-qos``. The gap error is, message by message in
+arrival), alternating the replay's default with ``--latency-qos`` (idle CPUs held out
+of halt, see ``twin.latency_qos``). The gap error is, message by message in
 arrival order, the received gap minus the recorded one. The recording's seven
 instruments share each block's instant, so a burst of seven 61 KB messages has recorded
 gaps of 0 and the gap after it is 100 ms less the burst's drain. Also measured: how late
@@ -37,7 +37,7 @@ def _port() -> int:
         return s.getsockname()[1]
 
 
-def replay_gap_errors(rec: Path, latency_qos: bool = True) -> tuple[np.ndarray, np.ndarray, dict]:
+def replay_gap_errors(rec: Path, latency_qos: bool = False) -> tuple[np.ndarray, np.ndarray, dict]:
     """Replay ``rec`` at ``--speed 1`` to a probe process: (|gap error| ms per consecutive
     pair in arrival order, recorded gap s, the replay's summary)."""
     from recordings.mcap_file import Recording
@@ -47,7 +47,7 @@ def replay_gap_errors(rec: Path, latency_qos: bool = True) -> tuple[np.ndarray, 
                              stdout=subprocess.PIPE, text=True, cwd=ROOT, env={"PYTHONPATH": str(ROOT), "PATH": ""})
     assert probe.stdout.readline().strip() == "ready"
     r = subprocess.run([*VTRACK, "replay", str(rec), "--connect", ep, "--lossless", "--json",
-                        *([] if latency_qos else ["--no-latency-qos"])], check=True, capture_output=True, text=True, cwd=ROOT)
+                        *(["--latency-qos"] if latency_qos else [])], check=True, capture_output=True, text=True, cwd=ROOT)
     time.sleep(0.5)
     probe.terminate()
     stats = json.loads(probe.communicate(timeout=60)[0].strip().splitlines()[-1])
@@ -88,7 +88,7 @@ def main() -> None:
         res: dict[bool, list] = {True: [], False: []}
         status = ""
         for _ in range(args.runs):
-            for qos in (True, False):
+            for qos in (False, True):
                 err, rec_gap, summary = replay_gap_errors(rec, qos)
                 res[qos].append((err, rec_gap))
                 if qos:
@@ -110,12 +110,12 @@ def main() -> None:
         "max per run |",
         "|---|---|---|---|---|---|",
     ]
-    for qos in (True, False):
+    for qos in (False, True):
         err = np.concatenate([e for e, _ in res[qos]])
         big = np.concatenate([g > 0.05 for _, g in res[qos]])
         p99s = [np.percentile(e, 99) for e, _ in res[qos]]
         maxs = [e.max() for e, _ in res[qos]]
-        name = f"default (latency request {status})" if qos else "`--no-latency-qos`"
+        name = f"`--latency-qos` (request {status})" if qos else "default"
         lines.append(f"| {name} | {_stats(err)} | {_stats(err[big])} | {_stats(err[~big])} | "
                      f"{min(p99s):.2f}-{max(p99s):.2f} | {min(maxs):.2f}-{max(maxs):.2f} |")
     lines += [

@@ -284,8 +284,7 @@ def test_replay_sends_the_recorded_bytes_in_order_with_the_recorded_timing(recor
         r = subprocess.run([*VTRACK, "replay", str(recorded_run), "--connect", ep, "--lossless", "--json"],
                            capture_output=True, text=True, timeout=120)
         assert r.returncode == 0, r.stderr
-        assert json.loads(r.stdout)["latency_qos"] in ("held", "unavailable: /dev/cpu_dma_latency: Permission denied",
-                                                       "unavailable: /dev/cpu_dma_latency: No such file or directory")
+        assert json.loads(r.stdout)["latency_qos"] == "not requested"  # opt-in (--latency-qos)
         time.sleep(0.5)
     finally:
         stats = _probe_result(probe)

@@ -373,7 +373,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
     try:
         summary = replay(Path(args.file), args.speed, args.loop, args.rig, args.run, args.listen, args.connect,
-                         progress=not args.json, lossless=args.lossless, latency_qos=not args.no_latency_qos)
+                         progress=not args.json, lossless=args.lossless, latency_qos=args.latency_qos)
     except (RecordingError, ValueError) as exc:
         raise BadInput(str(exc)) from None
     if args.json:
@@ -716,8 +716,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--listen", action="append", metavar="ENDPOINT", help="hub endpoint (default tcp/127.0.0.1:7447)")
     rp.add_argument("--connect", action="append", metavar="ENDPOINT", help="join an existing router instead")
     rp.add_argument("--lossless", action="store_true", help="never drop a block for a slow subscriber (DAQ tests)")
-    rp.add_argument("--no-latency-qos", action="store_true",
-                    help="let idle CPUs halt while replaying (default: hold /dev/cpu_dma_latency at 0 where permitted)")
+    rp.add_argument("--latency-qos", action="store_true",
+                    help="keep idle CPUs out of halt while replaying (/dev/cpu_dma_latency = 0; needs root or a udev rule)")
     rp.add_argument("--json", action="store_true")
     rp.set_defaults(func=cmd_replay)
 

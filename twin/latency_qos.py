@@ -2,13 +2,16 @@
 
 Linux's PM QoS interface: while a process keeps ``/dev/cpu_dma_latency`` open with a
 requested wake-up latency of 0 us, the cpuidle governor picks the polling idle state
-instead of halting (what ``cyclictest`` and real-time DAQ software do). On a virtual
-machine a halted vCPU is woken by the host, which measured here (2-vCPU Firecracker
-guest, haltpoll governor) as a 10 ms ``time.sleep`` overshooting by 0.21 ms median,
-0.46 ms p99 and 3.0 ms max; with the request held, 0.07 / 0.12 / 0.15 ms. The same
-wake-up sits in every bus message's path: the subscriber's receive thread waits in the
-kernel for the socket. The request is system-wide, so it also wakes the subscriber on
-time; it costs idle CPUs their power saving for as long as it is held.
+instead of halting (what ``cyclictest`` and real-time DAQ software do), so a woken thread
+does not pay a C-state exit. The request is system-wide: it also wakes a subscriber's
+receiving thread on time. It costs idle CPUs their power saving while held.
+
+On this project's 2-vCPU Firecracker guest (haltpoll governor) it cut a 10 ms
+``time.sleep``'s overshoot from 0.21 / 0.46 / 3.0 ms (median / p99 / max) to
+0.07 / 0.12 / 0.15 ms in one measurement, but in others made the tail worse (p99 2.1 ms
+against 0.26): the polling vCPUs use up the guest's CPU quota and the host then stops it
+for milliseconds - replays with the request held had their worst gaps at 20-27 ms. So
+``vtrack replay`` asks for it only with ``--latency-qos``: for a rig PC, not a VM.
 
 Opening the device needs root (or a udev rule granting it); without it the loop runs
 unchanged and the caller reports why.

@@ -5,9 +5,11 @@ file's log-time order, each message at its recorded time offset divided by
 ``speed``: a monitor or a DAQ test cannot tell a replay from a live run. Timing: the
 loop sleeps to 2 ms before a message's due time and spins the rest, so its puts keep
 the recorded gaps to hundredths of a millisecond; what a subscriber sees adds the bus's
-delivery, whose tail on a virtual machine is mostly the host waking a halted vCPU, so
-the replay holds a zero wake-up latency request for its duration where the OS allows it
-(:mod:`twin.latency_qos`).
+delivery, including the wake-up of its receiving thread. ``latency_qos`` asks the kernel
+to keep idle CPUs out of halt for the replay's duration (:mod:`twin.latency_qos`): on a
+rig PC that saves the deep C-state exits; off by default because on a CPU-quota'd
+virtual machine the polling CPUs use up the quota and the host then stops the guest
+for tens of milliseconds (measured: BENCHMARKS.md, "Replay timing").
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from twin.latency_qos import LatencyQos
 
 def replay(path: Path, speed: float = 1.0, loop: bool = False, rig: str | None = None, run: str | None = None,
            listen: list[str] | None = None, connect: list[str] | None = None, progress: bool = True,
-           lossless: bool = False, latency_qos: bool = True) -> dict[str, Any]:
+           lossless: bool = False, latency_qos: bool = False) -> dict[str, Any]:
     """Publish ``path``; ``lossless`` publishes with ``BLOCK`` (a slow subscriber then
     slows the replay instead of losing blocks: for DAQ tests that must see every block);
     ``latency_qos`` holds the CPUs out of halt while replaying (summary ``latency_qos``
