@@ -374,7 +374,8 @@ def _energy_rates(qp, vp, b1q, b1v, two_zw, a0, b0, al0, a1, b1, al1, F, res):
     res[9] = sl1
 
 
-@njit(cache=True, fastmath=True)
+# inlined: a call marshals its 27 arrays every step (about 0.3 us)
+@njit(cache=True, fastmath=True, inline="always")
 def _fused(qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, sensor,
            a0, b0, al0, a1, b1, al1, c0, d0, be0, c1, d1, be1, F, res):
     """One pass over the modes that ends step n and predicts step n + 1.
@@ -863,7 +864,9 @@ def _pass_knots(k, circ, knot_m, s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a,
                     knot_compliance(pknots[3 * k + b, ns], pb1q, pb1v, gq_b[k], gv_b[k], True)
 
 
-@njit(cache=True)
+# fast-math without the no-NaN/no-Inf assumptions: the inlined modal pass is only
+# vectorised with reassociation, and a NaN must still show as one
+@njit(cache=True, fastmath={"reassoc", "contract", "nsz", "arcp"})
 def advance(
     n_out, sub, dt, v, circ, knot_m,
     # track
