@@ -673,27 +673,56 @@ def patch_knot(i, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, h
 
 @njit(cache=True, fastmath=True)
 def _combine_nodes(wn, nodes, nn, rail_shapes, out):
-    """out[c] = sum over nodes t and dofs d of wn[c, t, d] rail_shapes[nodes[t], d]."""
+    """out[c] = sum over nodes t and dofs d of wn[c, t, d] rail_shapes[nodes[t], d].
+
+    Up to four rows per pass over the modes: a point's vertical shape has 4 non-zero
+    terms, the lateral and longitudinal 6 each (9 for a patch over three nodes); one
+    pass per term read and wrote ``out`` every time: 4.4 us per knot at 1490 modes
+    against 3.7 us (a knot every 7 steps per wheel). What remains is mostly reading the
+    rows themselves, 12-18 of them from L2."""
     nm = out.shape[1]
+    node = np.empty(18, np.int64)
+    dof = np.empty(18, np.int64)
+    wv = np.empty(18)
     for c in range(3):
-        oc = out[c]
-        first = True
+        nk = 0
         for t in range(nn):
             for d in range(6):
-                wv = wn[c, t, d]
-                if wv == 0.0:
-                    continue
-                r = rail_shapes[nodes[t], d]
-                if first:
-                    for m in range(nm):
-                        oc[m] = wv * r[m]
-                    first = False
-                else:
-                    for m in range(nm):
-                        oc[m] += wv * r[m]
-        if first:
+                if wn[c, t, d] != 0.0:
+                    node[nk] = nodes[t]
+                    dof[nk] = d
+                    wv[nk] = wn[c, t, d]
+                    nk += 1
+        oc = out[c]
+        if nk == 0:
             for m in range(nm):
                 oc[m] = 0.0
+            continue
+        for k0 in range(0, nk, 4):
+            # rows beyond nk are the first one again with weight 0
+            r0 = rail_shapes[node[k0], dof[k0]]
+            w0 = wv[k0]
+            r1 = r0
+            r2 = r0
+            r3 = r0
+            w1 = 0.0
+            w2 = 0.0
+            w3 = 0.0
+            if k0 + 1 < nk:
+                r1 = rail_shapes[node[k0 + 1], dof[k0 + 1]]
+                w1 = wv[k0 + 1]
+            if k0 + 2 < nk:
+                r2 = rail_shapes[node[k0 + 2], dof[k0 + 2]]
+                w2 = wv[k0 + 2]
+            if k0 + 3 < nk:
+                r3 = rail_shapes[node[k0 + 3], dof[k0 + 3]]
+                w3 = wv[k0 + 3]
+            if k0 == 0:
+                for m in range(nm):
+                    oc[m] = w0 * r0[m] + w1 * r1[m] + w2 * r2[m] + w3 * r3[m]
+            else:
+                for m in range(nm):
+                    oc[m] += w0 * r0[m] + w1 * r1[m] + w2 * r2[m] + w3 * r3[m]
 
 
 @njit(cache=True)
