@@ -16,3 +16,12 @@ def write_section(title: str, text: str, path: Path = BENCHMARKS) -> None:
         end = old.find("\n## ", start + 5)
         old = old[:start] + (old[end + 1:] if end >= 0 else "")
     path.write_text(old.rstrip() + "\n\n" + text)
+
+
+def publish(lines: list[str], path: Path = BENCHMARKS) -> str:
+    """Print a bench's section (``lines``, the first its ``## `` heading) and write it to
+    BENCHMARKS.md in place of its earlier version; returns the text."""
+    text = "\n".join(lines)
+    print(text)
+    write_section(lines[0], text, path)
+    return text

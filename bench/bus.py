@@ -219,11 +219,9 @@ def main() -> None:
         f"{lv['run_slow_subscriber']['recorded_messages']} blocks, the recording all | - |",
         "",
     ]
-    text = "\n".join(lines)
-    print(text)
-    from benchmarks_md import write_section
+    from benchmarks_md import publish
 
-    write_section("## Bus and recording (issue 5)", text)
+    publish(lines)
 
 
 if __name__ == "__main__":

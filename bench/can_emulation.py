@@ -74,11 +74,9 @@ def main() -> None:
         got = "-" if n is None else f"{n} ({100 * n / sent:.1f} %)"
         lines.append(f"| {name} | {sent} | {wall:.2f} s | {sent / wall:.0f} | {got} |")
     lines.append("")
-    text = "\n".join(lines)
-    print(text)
-    from benchmarks_md import write_section
+    from benchmarks_md import publish
 
-    write_section("## CAN emulation (issue 7)", text)
+    publish(lines)
 
 
 if __name__ == "__main__":

@@ -104,11 +104,9 @@ def main() -> None:
         "1 ms).",
         "",
     ]
-    text = "\n".join(lines)
-    print(text)
-    from benchmarks_md import write_section
+    from benchmarks_md import publish
 
-    write_section("## Measured data (issue 6)", text)
+    publish(lines)
 
 
 if __name__ == "__main__":

@@ -124,11 +124,9 @@ def main() -> None:
         f"vCPUs allowed to halt, {_stats(wake_on)} with the request {q.status}.",
         "",
     ]
-    text = "\n".join(lines)
-    print(text)
-    from benchmarks_md import write_section
+    from benchmarks_md import publish
 
-    write_section("## Replay timing (issue 6)", text)
+    publish(lines)
 
 
 if __name__ == "__main__":

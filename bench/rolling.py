@@ -178,12 +178,10 @@ def main() -> None:
         "`rolling_sleeper_passing.png`.",
         "",
     ]
-    text = "\n".join(lines)
-    print(text)
-    print(f"(total wall {t_run:.1f} s)")
-    from benchmarks_md import write_section
+    from benchmarks_md import publish
 
-    write_section("## Rolling simulation (issue 3)", text)
+    publish(lines)
+    print(f"(total wall {t_run:.1f} s)")
 
 
 if __name__ == "__main__":

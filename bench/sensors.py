@@ -147,11 +147,9 @@ def main() -> None:
             lines.append(f"| {'XYZ'[ax]} {'compensated' if comp else 'uncompensated'} | "
                          + " | ".join(f"{v:+.1f}" for v in err[(comp, 1, ax)]) + " |")
     lines += ["", "Plots: `bench/out/sensors_dynamometer_bands.png`, `bench/out/sensors_aba_vs_wheel.png`.", ""]
-    text = "\n".join(lines)
-    print(text)
-    from benchmarks_md import write_section
+    from benchmarks_md import publish
 
-    write_section("## Virtual instruments (issue 4)", text)
+    publish(lines)
 
 
 if __name__ == "__main__":

@@ -37,8 +37,9 @@ direction (:func:`joint_coherence`). Measured (4 s nominal run, lumped minus exa
 1.0 dB, Fx +0.4 / +2.7 / -0.2 / +0.2 dB. The Fx excess is the joint impact itself
 (500-1100 Hz, within 10 mm of a joint, 50 % more than the exact modes; elsewhere
 within 1.2 dB) and goes with a split at 2 kHz (every force band within 1.1 dB). The
-rail sensor, metres from the wheels most of the time, is within 1 dB at the split
-and up to 4 dB off (x, y) above 2 kHz.
+rail sensor is 2-7 dB off above 3 kHz: 96-99 % of its energy there arrives while a
+wheel crosses the joints 1.56 m either side of sleeper 75, a path over which a
+cluster of one frequency cannot carry the propagation delay.
 
 Tables of L (``shapes``) and M (``sensor``) are tabulated every ``pitch_m`` round the
 ring and interpolated linearly (the shapes vary over a wavelength, 0.1 m and more).
@@ -121,6 +122,17 @@ def clusters(track: ModalTrack, split_hz: float, rel_width: float, n_damping: in
     return [hi[key == k] for k in np.unique(key)]
 
 
+def _sqrt_psd(R: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Symmetric square roots L of a stack of 3 x 3 residues, and their inverses; R is
+    regularised by 1e-6 of its trace. The symmetric root is the one factor that is a
+    smooth function of R alone (a Cholesky factor's columns swing where a diagonal entry
+    is small, and a moving wheel reads that swing as a spurious excitation)."""
+    R = R + (1e-6 * np.trace(R, axis1=1, axis2=2) + 1e-300)[:, None, None] * np.eye(3)
+    lam, V = np.linalg.eigh(R)
+    root = np.sqrt(lam)
+    return np.einsum("nij,nj,nkj->nik", V, root, V), np.einsum("nij,nj,nkj->nik", V, 1.0 / root, V)
+
+
 def lumped_track(track: ModalTrack, split_hz: float, sensor_arc_m: float, rel_width: float = 0.1,
                  n_damping: int = 3, pitch_m: float = 1e-3, use_cache: bool = True) -> LumpedTrack:
     """Build (or load from the cache) the lumped split of ``track``."""
@@ -165,15 +177,7 @@ def lumped_track(track: ModalTrack, split_hz: float, sensor_arc_m: float, rel_wi
         S = head_shapes_at(track, arcs[c0:c0 + chunk], hi)  # (n, 3, n_hi)
         for j, cj in enumerate(cols):
             Sj = S[:, :, cj]
-            R = np.einsum("nim,njm->nij", Sj, Sj)
-            tr3 = np.trace(R, axis1=1, axis2=2)
-            R = R + (1e-6 * tr3 + 1e-300)[:, None, None] * np.eye(3)  # as in _sqrt_psd
-            # the symmetric square root: the one factor that is a smooth function of R
-            # alone (a Cholesky factor's columns swing where a diagonal entry is small,
-            # and a moving wheel reads that swing as a spurious excitation)
-            lam, V = np.linalg.eigh(R)
-            L = np.einsum("nij,nj,nkj->nik", V, np.sqrt(lam), V)
-            Linv = np.einsum("nij,nj,nkj->nik", V, 1.0 / np.sqrt(lam), V)
+            L, Linv = _sqrt_psd(np.einsum("nim,njm->nij", Sj, Sj))
             T = np.einsum("im,njm->nij", sens[:, cj], Sj)  # sensor direction x force direction
             M = T @ Linv  # M = T L^-T, L symmetric
             shapes[c0:c0 + chunk, :, 3 * j:3 * j + 3] = L
@@ -189,13 +193,6 @@ def lumped_track(track: ModalTrack, split_hz: float, sensor_arc_m: float, rel_wi
         except OSError:
             pass
     return out
-
-
-def _sqrt_psd(R: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Symmetric square roots of a stack of 3 x 3 residues (regularised as in the tables)."""
-    R = R + (1e-6 * np.trace(R, axis1=1, axis2=2) + 1e-300)[:, None, None] * np.eye(3)
-    lam, V = np.linalg.eigh(R)
-    return np.einsum("nij,nj,nkj->nik", V, np.sqrt(np.maximum(lam, 0.0)), V)
 
 
 def joint_coherence(track: ModalTrack, split_hz: float, joint_arcs_m: NDArray[np.float64], rel_width: float = 0.1,
@@ -226,8 +223,8 @@ def joint_coherence(track: ModalTrack, split_hz: float, joint_arcs_m: NDArray[np
         Rb = np.einsum("nim,njm->nij", B, B)
         scale = 1.0 / np.sqrt(np.einsum("nii->ni", Ra)[:, :, None] * np.einsum("nii->ni", Rb)[:, None, :] + 1e-300)
         target = np.einsum("nim,njm->nij", A, B) * scale
-        La = _sqrt_psd(Ra)
-        Lb = _sqrt_psd(Rb)
+        La = _sqrt_psd(Ra)[0]
+        Lb = _sqrt_psd(Rb)[0]
         basis = np.einsum("nid,njd->nijd", La, Lb) * scale[..., None]  # (joints, 3, 3, oscillator)
         r, *_ = np.linalg.lstsq(basis.reshape(-1, 3), target.reshape(-1), rcond=None)
         out[3 * j:3 * j + 3] = np.clip(r, -1.0, 1.0)
