@@ -131,11 +131,13 @@ class Recording:
         self.recovered = False
         self._stream: list[tuple[str, Message]] | None = None
         self._meta: dict[str, dict[str, str]] = {}
+        self._summary = None
         try:
             self._reader = make_reader(self._f)
             summary = self._reader.get_summary()
             if summary is None:
                 raise McapError("no summary")
+            self._summary = summary
             self._meta = {m.name: dict(m.metadata) for m in self._reader.iter_metadata()}
             self._info = self._infos_from_summary(summary)
         except (McapError, EOFError, ValueError, KeyError, AssertionError, OSError):
@@ -202,6 +204,29 @@ class Recording:
     @property
     def start_ns(self) -> int:
         return int(self._meta.get("vtrack.run", {}).get("start_time_ns", "0"))
+
+    def topics(self) -> list[str]:
+        """Every channel topic that holds messages (instruments and any other channel),
+        from the summary: what a replay publishes, known before a message is read."""
+        if self._stream is not None:
+            return sorted({t for t, _m in self._stream})
+        st = self._summary.statistics
+        counts = st.channel_message_counts if st else {}
+        return sorted({ch.topic for cid, ch in self._summary.channels.items() if counts.get(cid, 1) > 0})
+
+    def log_time_range_ns(self) -> tuple[int, int] | None:
+        """(first, last) message log time in ns, from the summary's statistics (or from
+        the recovered messages); None when there are no messages."""
+        if self._stream is not None:
+            if not self._stream:
+                return None
+            lts = [m.log_time for _t, m in self._stream]
+            return min(lts), max(lts)
+        st = self._summary.statistics
+        if st is None:  # a summary without statistics: read the log times through the index
+            lts = [lt for _t, lt, _d in self.messages()]
+            return (min(lts), max(lts)) if lts else None
+        return (st.message_start_time, st.message_end_time) if st.message_count else None
 
     def messages(self, instrument: str | None = None, start_ns: int | None = None,
                  end_ns: int | None = None) -> Iterator[tuple[str, int, bytes]]:

@@ -318,3 +318,49 @@ def test_replay_speed_and_bad_input(recorded_run, tmp_path):
     assert r.returncode == 2 and "bad.mcap" in r.stderr
     r = subprocess.run([*VTRACK, "replay", str(recorded_run), "--speed", "0"], capture_output=True, text=True)
     assert r.returncode == 2 and "--speed" in r.stderr
+
+
+def test_replay_reads_the_file_as_it_goes_not_all_at_once(recorded_run):
+    import tracemalloc
+
+    from twin.replay import replay
+
+    tracemalloc.start()
+    try:
+        tracemalloc.reset_peak()
+        s = replay(recorded_run, speed=1.0, listen=[f"tcp/127.0.0.1:{_port()}"], progress=False)
+        _now, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    size = recorded_run.stat().st_size
+    assert s["messages"] == 7 * 20
+    # the old replay held every message (the whole file); now 0.2 s ahead (a tenth of
+    # this 2 s file) plus the chunk being read
+    assert peak < 0.3 * size, (peak, size)
+
+
+def test_replay_of_a_file_damaged_mid_way_publishes_what_precedes_and_exits_2(recorded_run, tmp_path):
+    from mcap.reader import make_reader
+
+    with open(recorded_run, "rb") as f:
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    mid = chunks[len(chunks) // 2]
+    data = bytearray(recorded_run.read_bytes())
+    # garbage over the first record header of a chunk half way through (the chunk's own
+    # header is 49 bytes, uncompressed); the summary still indexes it
+    at = mid.chunk_start_offset + 49
+    data[at:at + 16] = b"\xff" * 16
+    bad = tmp_path / "damaged.mcap"
+    bad.write_bytes(bytes(data))
+    ep = f"tcp/127.0.0.1:{_port()}"
+    probe = _probe(ep, "vtrack1")
+    try:
+        r = subprocess.run([*VTRACK, "replay", str(bad), "--connect", ep, "--lossless", "--speed", "4"],
+                           capture_output=True, text=True, timeout=120)
+        time.sleep(0.5)
+    finally:
+        stats = _probe_result(probe)
+    assert r.returncode == 2, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "damaged.mcap" in r.stderr and "damaged after" in r.stderr
+    received = len(stats.pop("_order"))
+    assert 0 < received < 7 * 20  # what precedes the damage went out
