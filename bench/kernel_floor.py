@@ -13,8 +13,11 @@ no rail sensor, no velocities for the creep, no energy account, no contact solve
 wheel model, no knots passed, no output. Its time per step is therefore a lower bound
 for any kernel that steps these modes at this rate; a real-time factor above
 ``1 / (floor x step rate)`` is out of reach for the exact model on this core, whatever
-the code. Measured three ways: numba as it compiles for this CPU (256-bit vectors), with
-512-bit vectors forced, and in single precision with 512-bit vectors.
+the code. A second loop adds the one thing a moving contact cannot do without, the
+shapes interpolated between the two knots either side of each wheel (held shapes would
+jump at every knot passed, a line at the knot-passing frequency). Each measured three
+ways: numba as it compiles for this CPU (256-bit vectors), with 512-bit vectors
+forced, and in single precision with 512-bit vectors.
 """
 
 from __future__ import annotations
@@ -68,7 +71,40 @@ def _floor_loop():
             out[0] += u0 + u1 + u2 + u3 + u4 + u5
         return out
 
-    return floor
+    @njit(fastmath=True)
+    def floor_interp(nsteps, q, v, p11, p12, p21, p22, bq, bv, S, T, F, out):
+        s0, s1, s2, s3, s4, s5 = S[0], S[1], S[2], S[3], S[4], S[5]
+        t0, t1, t2, t3, t4, t5 = T[0], T[1], T[2], T[3], T[4], T[5]
+        for i in range(nsteps):
+            f0 = F[0] * (1.0 + 1e-6 * i)
+            f1, f2, f3, f4, f5 = F[1], F[2], F[3], F[4], F[5]
+            a0 = (i % 7) / 7.0  # each wheel's place between its two knots
+            a1 = ((i + 3) % 7) / 7.0
+            u0 = u1 = u2 = u3 = u4 = u5 = 0.0
+            for m in range(q.size):
+                h0 = s0[m] + a0 * (t0[m] - s0[m])
+                h1 = s1[m] + a0 * (t1[m] - s1[m])
+                h2 = s2[m] + a0 * (t2[m] - s2[m])
+                h3 = s3[m] + a1 * (t3[m] - s3[m])
+                h4 = s4[m] + a1 * (t4[m] - s4[m])
+                h5 = s5[m] + a1 * (t5[m] - s5[m])
+                f = h0 * f0 + h1 * f1 + h2 * f2 + h3 * f3 + h4 * f4 + h5 * f5
+                qm = q[m]
+                vm = v[m]
+                qn = p11[m] * qm + p12[m] * vm + bq[m] * f
+                vn = p21[m] * qm + p22[m] * vm + bv[m] * f
+                q[m] = qn
+                v[m] = vn
+                u0 += h0 * qn
+                u1 += h1 * qn
+                u2 += h2 * qn
+                u3 += h3 * qn
+                u4 += h4 * qn
+                u5 += h5 * qn
+            out[0] += u0 + u1 + u2 + u3 + u4 + u5
+        return out
+
+    return floor, floor_interp
 
 
 def measure(dtype: str, counts: list[int]) -> dict:
@@ -80,23 +116,26 @@ def measure(dtype: str, counts: list[int]) -> dict:
     run = RollingRun(load_config(None).rolling_inputs())
     dt = np.dtype(dtype)
     c = lambda a, n: np.ascontiguousarray(a[..., :n], dtype=dt)  # noqa: E731
-    shapes = run.knots[:, 0]  # (wheel, direction, mode): each wheel's current knot
-    floor = _floor_loop()
-    res = {"modes": int(run.omega2.size), "step_s": float(run.dt), "us_per_step": {}}
+    # (wheel, direction, mode) at each wheel's current knot and the next one
+    here, there = run.knots[:, 0], run.knots[:, 1]
+    floor, floor_interp = _floor_loop()
+    res = {"modes": int(run.omega2.size), "step_s": float(run.dt), "us_per_step": {}, "us_per_step_interp": {}}
+    F = np.array([-300.0, -100.0, 6000.0, -300.0, -100.0, 6000.0])
     for n in counts:
-        S = c(shapes.reshape(6, -1), n)
-        args = (np.zeros(n, dt), np.zeros(n, dt), c(run.p11, n), c(run.p12, n), c(run.p21, n), c(run.p22, n),
-                c(run.b0q, n), c(run.b0v, n), S, np.array([-300.0, -100.0, 6000.0, -300.0, -100.0, 6000.0]),
-                np.zeros(1))
-        floor(10, *args)
-        ws = []
-        for _ in range(5):
-            t = time.perf_counter()
-            floor(STEPS, *args)
-            ws.append(time.perf_counter() - t)
-        if not np.isfinite(args[0]).all():
-            raise SystemExit("kernel_floor: modal states not finite - the propagators are wrong")
-        res["us_per_step"][str(n)] = min(ws) / STEPS * 1e6
+        S = c(here.reshape(6, -1), n)
+        T = c(there.reshape(6, -1), n)
+        for key, fn, shapes in (("us_per_step", floor, (S,)), ("us_per_step_interp", floor_interp, (S, T))):
+            args = (np.zeros(n, dt), np.zeros(n, dt), c(run.p11, n), c(run.p12, n), c(run.p21, n),
+                    c(run.p22, n), c(run.b0q, n), c(run.b0v, n), *shapes, F, np.zeros(1))
+            fn(10, *args)
+            ws = []
+            for _ in range(5):
+                t = time.perf_counter()
+                fn(STEPS, *args)
+                ws.append(time.perf_counter() - t)
+            if not np.isfinite(args[0]).all():
+                raise SystemExit("kernel_floor: modal states not finite - the propagators are wrong")
+            res[key][str(n)] = min(ws) / STEPS * 1e6
     return res
 
 
@@ -137,8 +176,8 @@ def main() -> None:
         f"Command: `.venv/bin/python bench/kernel_floor.py` on {platform.machine()}, one core, Python "
         f"{platform.python_version()}. The floor loop does only the irreducible work per mode and step - modal force "
         "from the two wheels' three force components, the 2x2 propagator with its force term, six contact "
-        "displacements read back - on the default model's propagators and knot shapes, shapes fixed (no "
-        "interpolation, sensor, creep velocities, contact solve, wheels, knots or output). Minimum of 5 timings of "
+        "displacements read back - on the default model's propagators and knot shapes, with the shapes fixed or "
+        "interpolated between two knots (no sensor, creep velocities, contact solve, wheels, knots or output). Minimum of 5 timings of "
         f"{STEPS} steps.",
         "",
         f"Step rate {rate:.0f} Hz: 10x real time leaves {budget10:.2f} us per step for everything, 50x "
@@ -148,17 +187,21 @@ def main() -> None:
         f"{n_all} | ceiling on the real-time factor at {n_all} modes |",
         "|---|" + "---|" * (len(counts) + 2),
     ]
-    for v, label in variants.items():
-        us = results[v]["us_per_step"]
-        t_all = us[str(n_all)]
-        lines.append(f"| {label} | " + " | ".join(f"{us[str(n)]:.2f} us" for n in counts)
-                     + f" | {t_all / n_all * 1e3:.2f} | {1e6 / (t_all * rate):.1f}x |")
+    for key, what in (("us_per_step", "shapes fixed"), ("us_per_step_interp", "shapes interpolated between two knots")):
+        for v, label in variants.items():
+            us = results[v][key]
+            t_all = us[str(n_all)]
+            lines.append(f"| {what}; {label} | " + " | ".join(f"{us[str(n)]:.2f} us" for n in counts)
+                         + f" | {t_all / n_all * 1e3:.2f} | {1e6 / (t_all * rate):.1f}x |")
     best = min(r["us_per_step"][str(n_all)] for r in results.values())
+    best_i = min(r["us_per_step_interp"][str(n_all)] for r in results.values())
     lines += [
         "",
         f"The fastest floor at {n_all} modes is {best:.2f} us per step against the {budget10:.2f} us that 10x allows "
-        "for the whole step; the real kernel adds the shape interpolation, the rail sensor, the creep velocities, "
-        "the contact solve, the wheel models, the knots and the output on top (`bench/rolling.py`).",
+        f"for the whole step, {best_i:.2f} us with the interpolation between knots that a moving contact needs (held "
+        "shapes would jump at every knot, a line at the knot-passing frequency); the real kernel adds the rail sensor, "
+        "the creep velocities, the contact solve, the wheel models, the knots and the output on top "
+        "(`bench/rolling.py`).",
     ]
     publish(lines)
 
