@@ -23,7 +23,6 @@ import json
 import os
 import platform
 import resource
-import socket
 import struct
 import subprocess
 import sys
@@ -36,14 +35,12 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from twin.bus import free_loopback_endpoint  # noqa: E402
+
 INSTRUMENTS = ["wheel1/dynamometer", "wheel1/axlebox", "wheel2/dynamometer", "wheel2/axlebox", "track/s075/rail",
                "wheel1/position", "wheel2/position"]
 
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _block_bytes(i: int, instrument: str) -> bytes:
@@ -97,7 +94,7 @@ def child_pub(endpoint: str, rate_msgs: float, n: int) -> None:
 
 
 def latency(rate_msgs: float, n: int) -> dict:
-    ep = f"tcp/127.0.0.1:{_port()}"
+    ep = free_loopback_endpoint()
     out = tempfile.mktemp(suffix=".json")
     sub = subprocess.Popen([sys.executable, __file__, "_sub", ep, str(n), out], stdout=subprocess.PIPE, text=True, cwd=ROOT)
     assert sub.stdout.readline().strip() == "ready"
@@ -161,7 +158,7 @@ def live(duration: float) -> dict:
         # the run is the hub (router); the subscriber is a client of it, as a viewer on
         # the lab network would be
         tmp = Path(tempfile.mkdtemp())
-        ep = f"tcp/127.0.0.1:{_port()}"
+        ep = free_loopback_endpoint()
         cmd = [sys.executable, "-c", "import resource, sys; from twin.cli import main; rc = main(sys.argv[1:]); "
                "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr); sys.exit(rc)",
                "run", "--duration", str(duration), "--record", str(tmp / "r.mcap"), "--listen", ep, "--json"]

@@ -43,43 +43,23 @@ sys.path.insert(0, str(ROOT))
 STEPS = 20000  # steps per timing (0.39 s simulated at 51.2 kHz)
 
 
-def _floor_loop():
+def _floor_loop(interpolate: bool):
+    """The floor loop; ``interpolate`` is frozen into the compiled code (numba takes a
+    closure's value as a constant): without it each wheel's place between its knots is
+    0, the fast-math build drops the second knot's shapes, and the loop reads only S."""
     from numba import njit
 
     @njit(fastmath=True)
-    def floor(nsteps, q, v, p11, p12, p21, p22, bq, bv, S, F, out):
+    def floor(nsteps, q, v, p11, p12, p21, p22, bq, bv, S, T, F, out):
         s0, s1, s2, s3, s4, s5 = S[0], S[1], S[2], S[3], S[4], S[5]
+        t0, t1, t2, t3, t4, t5 = T[0], T[1], T[2], T[3], T[4], T[5]
         for i in range(nsteps):
             # the force changes every step, as the contact's does
             f0 = F[0] * (1.0 + 1e-6 * i)
             f1, f2, f3, f4, f5 = F[1], F[2], F[3], F[4], F[5]
-            u0 = u1 = u2 = u3 = u4 = u5 = 0.0
-            for m in range(q.size):
-                f = s0[m] * f0 + s1[m] * f1 + s2[m] * f2 + s3[m] * f3 + s4[m] * f4 + s5[m] * f5
-                qm = q[m]
-                vm = v[m]
-                qn = p11[m] * qm + p12[m] * vm + bq[m] * f
-                vn = p21[m] * qm + p22[m] * vm + bv[m] * f
-                q[m] = qn
-                v[m] = vn
-                u0 += s0[m] * qn
-                u1 += s1[m] * qn
-                u2 += s2[m] * qn
-                u3 += s3[m] * qn
-                u4 += s4[m] * qn
-                u5 += s5[m] * qn
-            out[0] += u0 + u1 + u2 + u3 + u4 + u5
-        return out
-
-    @njit(fastmath=True)
-    def floor_interp(nsteps, q, v, p11, p12, p21, p22, bq, bv, S, T, F, out):
-        s0, s1, s2, s3, s4, s5 = S[0], S[1], S[2], S[3], S[4], S[5]
-        t0, t1, t2, t3, t4, t5 = T[0], T[1], T[2], T[3], T[4], T[5]
-        for i in range(nsteps):
-            f0 = F[0] * (1.0 + 1e-6 * i)
-            f1, f2, f3, f4, f5 = F[1], F[2], F[3], F[4], F[5]
-            a0 = (i % 7) / 7.0  # each wheel's place between its two knots
-            a1 = ((i + 3) % 7) / 7.0
+            # each wheel's place between its two knots
+            a0 = (i % 7) / 7.0 if interpolate else 0.0
+            a1 = ((i + 3) % 7) / 7.0 if interpolate else 0.0
             u0 = u1 = u2 = u3 = u4 = u5 = 0.0
             for m in range(q.size):
                 h0 = s0[m] + a0 * (t0[m] - s0[m])
@@ -104,7 +84,7 @@ def _floor_loop():
             out[0] += u0 + u1 + u2 + u3 + u4 + u5
         return out
 
-    return floor, floor_interp
+    return floor
 
 
 def measure(dtype: str, counts: list[int]) -> dict:
@@ -118,15 +98,15 @@ def measure(dtype: str, counts: list[int]) -> dict:
     c = lambda a, n: np.ascontiguousarray(a[..., :n], dtype=dt)  # noqa: E731
     # (wheel, direction, mode) at each wheel's current knot and the next one
     here, there = run.knots[:, 0], run.knots[:, 1]
-    floor, floor_interp = _floor_loop()
     res = {"modes": int(run.omega2.size), "step_s": float(run.dt), "us_per_step": {}, "us_per_step_interp": {}}
     F = np.array([-300.0, -100.0, 6000.0, -300.0, -100.0, 6000.0])
+    floor_fixed, floor_interp = _floor_loop(False), _floor_loop(True)
     for n in counts:
         S = c(here.reshape(6, -1), n)
         T = c(there.reshape(6, -1), n)
-        for key, fn, shapes in (("us_per_step", floor, (S,)), ("us_per_step_interp", floor_interp, (S, T))):
+        for key, fn in (("us_per_step", floor_fixed), ("us_per_step_interp", floor_interp)):
             args = (np.zeros(n, dt), np.zeros(n, dt), c(run.p11, n), c(run.p12, n), c(run.p21, n),
-                    c(run.p22, n), c(run.b0q, n), c(run.b0v, n), *shapes, F, np.zeros(1))
+                    c(run.p22, n), c(run.b0q, n), c(run.b0v, n), S, T, F, np.zeros(1))
             fn(10, *args)
             ws = []
             for _ in range(5):

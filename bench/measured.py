@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import platform
-import socket
 import subprocess
 import sys
 import tempfile
@@ -24,13 +23,11 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from twin.bus import free_loopback_endpoint  # noqa: E402
+
 VTRACK = [sys.executable, "-m", "twin.cli"]
 
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _timed(cmd: list[str]) -> float:
@@ -65,7 +62,7 @@ def main() -> None:
         t_imp = _timed([*VTRACK, "import", str(src), "--out", str(d / f"back_{ext}.mcap")])
         rows.append((ext, size, t_exp, t_imp))
     # replay, full speed (lossless, a router of its own, nobody listening)
-    t_rp = _timed([*VTRACK, "replay", str(d / "a.mcap"), "--speed", "1000", "--listen", f"tcp/127.0.0.1:{_port()}",
+    t_rp = _timed([*VTRACK, "replay", str(d / "a.mcap"), "--speed", "1000", "--listen", free_loopback_endpoint(),
                    "--json"])
     with Recording(d / "a.mcap") as r:
         n_msgs = sum(i.n_messages for i in r.instruments.values())

@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import socket
 import subprocess
 import sys
 import tempfile
@@ -28,13 +27,11 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from twin.bus import free_loopback_endpoint  # noqa: E402
+
 VTRACK = [sys.executable, "-m", "twin.cli"]
 
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def replay_gap_errors(rec: Path, latency_qos: bool = False) -> tuple[np.ndarray, np.ndarray, dict]:
@@ -42,7 +39,7 @@ def replay_gap_errors(rec: Path, latency_qos: bool = False) -> tuple[np.ndarray,
     pair in arrival order, recorded gap s, the replay's summary)."""
     from recordings.mcap_file import Recording
 
-    ep = f"tcp/127.0.0.1:{_port()}"
+    ep = free_loopback_endpoint()
     probe = subprocess.Popen([sys.executable, str(ROOT / "tests" / "bus_probe.py"), ep, "vtrack1"],
                              stdout=subprocess.PIPE, text=True, cwd=ROOT, env={"PYTHONPATH": str(ROOT), "PATH": ""})
     assert probe.stdout.readline().strip() == "ready"

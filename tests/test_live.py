@@ -6,7 +6,6 @@ import hashlib
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -15,15 +14,11 @@ from pathlib import Path
 import pytest
 
 from recordings.mcap_file import Recording
+from twin.bus import free_loopback_endpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 VTRACK = [sys.executable, "-m", "twin.cli"]
 
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _probe(endpoint: str, rig: str, slow: float = 0.0) -> subprocess.Popen:
@@ -41,7 +36,7 @@ def _probe_result(p: subprocess.Popen) -> dict:
 
 
 def test_run_publishes_every_sample_and_records_the_same_bytes(tmp_path):
-    ep = f"tcp/127.0.0.1:{_port()}"
+    ep = free_loopback_endpoint()
     probe = _probe(ep, "vtrack1")
     rec = tmp_path / "r.mcap"
     try:
@@ -117,7 +112,7 @@ def _solver_pid(ep: str) -> int:
 
 
 def test_killed_solver_is_reported_and_the_recording_survives(tmp_path):
-    ep = f"tcp/127.0.0.1:{_port()}"
+    ep = free_loopback_endpoint()
     probe = _probe(ep, "vtrack1")
     rec = tmp_path / "k.mcap"
     try:
@@ -139,7 +134,7 @@ def test_killed_solver_is_reported_and_the_recording_survives(tmp_path):
 
 
 def test_sigint_finishes_the_file_and_sigkill_leaves_it_recoverable(tmp_path):
-    ep = f"tcp/127.0.0.1:{_port()}"
+    ep = free_loopback_endpoint()
     probe = _probe(ep, "vtrack1")
     try:
         a = tmp_path / "int.mcap"
@@ -181,7 +176,7 @@ def test_authentication_refuses_an_unauthenticated_client(tmp_path):
 
     creds = tmp_path / "users.txt"
     creds.write_text("rig:s3cret\n")
-    ep = f"tcp/127.0.0.1:{_port()}"
+    ep = free_loopback_endpoint()
     router = open_session("router", listen=[ep], credentials_file=creds, user="rig", password="s3cret")
     try:
         q = router.declare_queryable("vtrack/vtrack1/solver/info", lambda q: q.reply(q.key_expr, b'{"pid": 1}'))
@@ -212,7 +207,7 @@ def test_run_bad_input(tmp_path):
 
 
 def test_run_uses_a_solver_already_on_the_bus_and_paces_to_the_wall_clock(tmp_path):
-    ep = f"tcp/127.0.0.1:{_port()}"
+    ep = free_loopback_endpoint()
     solver = subprocess.Popen([*VTRACK, "solver", "--listen", ep], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                               text=True)
     try:
@@ -246,7 +241,7 @@ def test_run_uses_a_solver_already_on_the_bus_and_paces_to_the_wall_clock(tmp_pa
 
 
 def test_monitor_logs_every_instrument_to_rerun(tmp_path):
-    ep = f"tcp/127.0.0.1:{_port()}"
+    ep = free_loopback_endpoint()
     run = subprocess.Popen([*VTRACK, "run", "--duration", "2", "--listen", ep, "--run", "mon"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     rrd = tmp_path / "live.rrd"
@@ -270,7 +265,7 @@ def recorded_run(tmp_path_factory):
     """A 2 s recording of the nominal run, shared by the replay tests."""
     d = tmp_path_factory.mktemp("rec")
     rec = d / "run.mcap"
-    ep = f"tcp/127.0.0.1:{_port()}"
+    ep = free_loopback_endpoint()
     r = subprocess.run([*VTRACK, "run", "--duration", "2", "--record", str(rec), "--listen", ep, "--run", "orig"],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
@@ -278,7 +273,7 @@ def recorded_run(tmp_path_factory):
 
 
 def test_replay_sends_the_recorded_bytes_in_order_with_the_recorded_timing(recorded_run):
-    ep = f"tcp/127.0.0.1:{_port()}"
+    ep = free_loopback_endpoint()
     probe = _probe(ep, "vtrack1")
     try:
         r = subprocess.run([*VTRACK, "replay", str(recorded_run), "--connect", ep, "--lossless", "--json"],
@@ -304,7 +299,7 @@ def test_replay_sends_the_recorded_bytes_in_order_with_the_recorded_timing(recor
 
 
 def test_replay_speed_and_bad_input(recorded_run, tmp_path):
-    ep = f"tcp/127.0.0.1:{_port()}"
+    ep = free_loopback_endpoint()
     t = time.monotonic()
     r = subprocess.run([*VTRACK, "replay", str(recorded_run), "--listen", ep, "--speed", "4", "--json"],
                        capture_output=True, text=True, timeout=120)
@@ -328,7 +323,7 @@ def test_replay_reads_the_file_as_it_goes_not_all_at_once(recorded_run):
     tracemalloc.start()
     try:
         tracemalloc.reset_peak()
-        s = replay(recorded_run, speed=1.0, listen=[f"tcp/127.0.0.1:{_port()}"], progress=False)
+        s = replay(recorded_run, speed=1.0, listen=[free_loopback_endpoint()], progress=False)
         _now, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
@@ -352,7 +347,7 @@ def test_replay_of_a_file_damaged_mid_way_publishes_what_precedes_and_exits_2(re
     data[at:at + 16] = b"\xff" * 16
     bad = tmp_path / "damaged.mcap"
     bad.write_bytes(bytes(data))
-    ep = f"tcp/127.0.0.1:{_port()}"
+    ep = free_loopback_endpoint()
     probe = _probe(ep, "vtrack1")
     try:
         r = subprocess.run([*VTRACK, "replay", str(bad), "--connect", ep, "--lossless", "--speed", "4"],

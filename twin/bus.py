@@ -32,6 +32,16 @@ from typing import Any
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
+def free_loopback_endpoint() -> str:
+    """A loopback TCP endpoint on a port the OS has just found free: for a second twin,
+    a replay or a test beside one already on :data:`DEFAULT_ENDPOINT`."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
 def config_dict(mode: str = "client", listen: Sequence[str] = (), connect: Sequence[str] = (),
                 user: str | None = None, password: str | None = None,
                 credentials_file: str | Path | None = None, shared_memory: bool = True) -> dict[str, Any]:
