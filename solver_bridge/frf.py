@@ -19,7 +19,7 @@ import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
 from solver_bridge.substructure import CondensedRail, on_shared_pattern
-from solver_bridge.track_model import ALL_PARTS, STEEL_PARTS, TrackModel
+from solver_bridge.track_model import ALL_PARTS, DOF_PER_NODE, STEEL_PARTS, TrackModel
 
 DIRECTIONS = {"x": np.array([1.0, 0.0, 0.0]), "y": np.array([0.0, 1.0, 0.0]), "z": np.array([0.0, 0.0, 1.0])}
 # where the hammer strikes and the accelerometer sits, per direction (BRIEF section 2)
@@ -81,7 +81,7 @@ def point_receptance(
     Loads and responses on the rail go through the exact sleeper condensation
     (:mod:`solver_bridge.substructure`); anything else through the full sparse LU.
     """
-    n_r = 6 * model.mesh.n_rail_nodes
+    n_r = DOF_PER_NODE * model.mesh.n_rail_block_nodes
     if not (np.any(load[n_r:]) or np.any(response[n_r:])):
         return condensed_rail(model).receptance(load, response, np.asarray(freqs_hz, float))
     pat = _pattern(model)

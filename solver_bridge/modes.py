@@ -34,7 +34,7 @@ from solver_bridge.schema import to_mapping
 from solver_bridge.track_model import ALL_PARTS, STEEL_PARTS, TrackModel
 from solver_bridge.track_parameters import TrackParameters
 
-MODEL_VERSION = "ring-timoshenko-1"
+MODEL_VERSION = "ring-timoshenko-vlasov-2"
 _SLICE_K = 320
 
 
@@ -99,12 +99,12 @@ def craig_bampton_modes(
     import scipy.linalg as sla
     import scipy.sparse as sp
 
-    from solver_bridge.track_model import node_dofs
+    from solver_bridge.track_model import DOF_PER_NODE, node_dofs
 
     mesh = model.mesh
     K = model.stiffness().tocsr()
     M = model.mass().tocsr()
-    n_r = 6 * mesh.n_rail_nodes
+    n_r = DOF_PER_NODE * mesh.n_rail_block_nodes
     lam_cut = (2 * np.pi * cutoff_factor * fmax_hz) ** 2
     rows: list[NDArray[np.int64]] = [np.arange(n_r)]
     cols: list[NDArray[np.int64]] = [np.arange(n_r)]
@@ -112,7 +112,7 @@ def craig_bampton_modes(
     n_col = n_r
     cache: dict[bytes, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
     for j in range(model.params.layout.n_sleepers):
-        r = node_dofs(int(mesh.rail_node_at_sleeper[j]))
+        r = node_dofs(int(mesh.rail_seat_node_at_sleeper[j]))
         s = np.concatenate([node_dofs(int(nd)) for nd in mesh.sleeper_nodes[j]])
         kss = K[s][:, s].toarray()
         ksr = K[s][:, r].toarray()

@@ -79,6 +79,14 @@ strain energy, to the torsion field (by the reciprocal theorem), i.e. the force 
 no twist in the energy sense, for any Poisson ratio. For a section symmetric about
 ``y = 0`` it lies on the symmetry axis; only its height is reported.
 
+*Warping constant (Vlasov).* The same warping function taken about the shear centre,
+``omega_s = omega - (z_s - z_c) y``, gives ``I_w = integral omega_s^2 dA``; the foot's
+warping lever is the least-squares ``z_w`` with ``omega_s = y (z_w - z_s)`` on the cells
+of the foot's bottom face (where the fastening acts). For S7: I_w = 3.25e-11 m^6 (a
+thin-walled estimate from the head's and foot's lateral second moments gives about
+3.7e-11), z_w = 6.0 mm above the foot bottom (the foot flange's top surface near the
+web: a thick flange's bottom face warps with its own twist, ``+ y t / 2``).
+
 *Shear coefficients (energy definition).* Saint-Venant flexure (bending by a
 constant shear force ``V``, Poisson ratio ``nu``): the shear stresses satisfy
 equilibrium ``div tau = -V z / I_vertical`` (force in ``z``), compatibility
@@ -125,9 +133,12 @@ from scipy.sparse.csgraph import connected_components
 
 __all__ = [
     "SectionProperties",
+    "SplitSection",
     "s7_outline",
     "section_properties",
     "s7_properties",
+    "clip_outline",
+    "s7_split",
 ]
 
 _MM = 1e-3
@@ -184,6 +195,15 @@ class SectionProperties:
         ``i_vertical_m4 + i_lateral_m4`` (about the centroid), m^4.
     head_top_height_m : float
         Head top above the foot bottom (equal to ``height_m``), m.
+    warping_constant_m6 : float
+        Vlasov warping constant about the shear centre, ``integral omega_s^2 dA`` with the
+        Saint-Venant warping function taken about the shear centre, m^6.
+    foot_warping_height_m : float
+        The height ``z_w`` with ``omega_s = y (z_w - z_s)`` fitting the warping function
+        on the foot's bottom face (least squares): the lever through which the twist rate
+        turns the foot's underside about the vertical, where a fastening's footprint
+        resists it. For a thin flange it is the flange's top surface (its mid-plane plus
+        the flange's own twist warping, ``y t / 2``), m.
     """
 
     area_m2: float
@@ -199,6 +219,8 @@ class SectionProperties:
     shear_coeff_lateral: float
     polar_moment_m4: float
     head_top_height_m: float
+    warping_constant_m6: float = 0.0
+    foot_warping_height_m: float = 0.0
 
     def mass_per_length_kg_m(self, density_kg_m3: float = 7850.0) -> float:
         """Mass per unit length, kg/m.
@@ -552,6 +574,11 @@ def section_properties(outline: np.ndarray, grid_m: float = 2.5e-4, nu: float = 
     kappa_l = kappa(fields.tau_l, float(np.sum(fields.tau_l.ty)) * h * h)
     # Trefftz shear centre (height relative to the centroid).
     dz_shear = float(np.sum(r.y * fields.omega)) * h * h / fields.i_lateral
+    omega_s = fields.omega - dz_shear * r.y  # about the shear centre (y_s = 0 by symmetry)
+    omega_s = omega_s - omega_s.mean()
+    warping = float(np.sum(omega_s**2)) * h * h
+    bottom = r.z <= r.z.min() + 0.5 * h
+    lever = float(np.sum(r.y[bottom] * omega_s[bottom]) / np.sum(r.y[bottom] ** 2))
 
     return SectionProperties(
         area_m2=area,
@@ -567,6 +594,8 @@ def section_properties(outline: np.ndarray, grid_m: float = 2.5e-4, nu: float = 
         shear_coeff_lateral=kappa_l,
         polar_moment_m4=iyy + izz,
         head_top_height_m=zmax - zmin,
+        warping_constant_m6=warping,
+        foot_warping_height_m=zc - zmin + dz_shear + lever,
     )
 
 
@@ -582,3 +611,86 @@ def s7_properties() -> SectionProperties:
         SI units.
     """
     return section_properties(s7_outline())
+
+
+# --------------------------------------------------------------------------------------
+# The section split at mid-web (head and foot beams joined by a flexible web)
+# --------------------------------------------------------------------------------------
+
+S7_WEB_THICKNESS_M = 5.9e-3
+S7_WEB_BOTTOM_M = 8.0e-3  # top of the foot's web fillet
+S7_WEB_TOP_M = 47.5e-3  # bottom of the head's web fillet
+
+
+def clip_outline(outline: np.ndarray, z_cut_m: float, keep_above: bool) -> np.ndarray:
+    """The part of a polygon above (or below) the line ``z = z_cut_m`` (Sutherland-Hodgman
+    against one half-plane; exact for a section whose cut crosses it once, as a web does)."""
+    pts = np.asarray(outline, float)
+    sign = 1.0 if keep_above else -1.0
+    inside = sign * (pts[:, 1] - z_cut_m) >= 0.0
+    out: list[np.ndarray] = []
+    n = len(pts)
+    for i in range(n):
+        a, b = pts[i], pts[(i + 1) % n]
+        ia, ib = inside[i], inside[(i + 1) % n]
+        if ia:
+            out.append(a)
+        if ia != ib:
+            t = (z_cut_m - a[1]) / (b[1] - a[1])
+            out.append(a + t * (b - a))
+    res = np.array(out)
+    # drop repeated vertices (a vertex on the cut line)
+    keep = np.ones(len(res), bool)
+    keep[1:] = np.any(np.abs(np.diff(res, axis=0)) > 1e-12, axis=1)
+    return res[keep]
+
+
+@dataclass(frozen=True)
+class SplitSection:
+    """The S7 section as two beams joined by the web's middle (``flexible_web``).
+
+    ``upper`` (head and the upper half of the web) and ``lower`` (foot and the lower
+    half) are each a section of their own; their heights (centroid, shear centre,
+    ``foot_warping_height_m``) are re-based to the whole rail's foot bottom. The web
+    between ``web_bottom_m`` and ``web_top_m`` (above the foot bottom) is a plate of
+    ``web_thickness_m`` whose bending lets the head roll and sway on the foot.
+    """
+
+    upper: SectionProperties
+    lower: SectionProperties
+    cut_height_m: float
+    web_thickness_m: float
+    web_bottom_m: float
+    web_top_m: float
+
+
+def _rebased(p: SectionProperties, dz: float) -> SectionProperties:
+    import dataclasses
+
+    return dataclasses.replace(
+        p, centroid_height_m=p.centroid_height_m + dz, shear_centre_height_m=p.shear_centre_height_m + dz,
+        foot_warping_height_m=p.foot_warping_height_m + dz,
+    )
+
+
+@functools.lru_cache(maxsize=1)
+def s7_split() -> SplitSection:
+    """The S7 section cut at mid-web into its head and foot parts (computed once).
+
+    The two parts partition the section, so their areas, their lateral second moments
+    and (with the parallel-axis terms) their vertical ones add up to the whole rail's:
+    tied rigidly in the vertical plane at the cut they bend vertically as the rail does,
+    while laterally and in twist they are joined only through the web plate.
+    """
+    outline = s7_outline()
+    z_cut = 0.5 * (S7_WEB_BOTTOM_M + S7_WEB_TOP_M)
+    up = clip_outline(outline, z_cut, keep_above=True)
+    lo = clip_outline(outline, z_cut, keep_above=False)
+    return SplitSection(
+        upper=_rebased(section_properties(up), z_cut),
+        lower=section_properties(lo),
+        cut_height_m=z_cut,
+        web_thickness_m=S7_WEB_THICKNESS_M,
+        web_bottom_m=S7_WEB_BOTTOM_M,
+        web_top_m=S7_WEB_TOP_M,
+    )

@@ -41,7 +41,12 @@ class RingMesh:
     rail_elements : (n, 2) node pairs of rail beam elements.
     sleeper_elements : (n, 2) node pairs of sleeper beam elements.
     sleeper_arc_m : (n_sleepers,) arc position of each sleeper, m.
-    rail_node_at_sleeper, seat_node_at_sleeper : (n_sleepers,) node indices.
+    rail_node_at_sleeper, seat_node_at_sleeper : (n_sleepers,) node indices: the rail
+        (its head, with a flexible web) over each sleeper, and the sleeper's rail seat.
+    rail_seat_node_at_sleeper : (n_sleepers,) the rail node the fastening holds (the foot
+        beam's with a flexible web, else ``rail_node_at_sleeper``).
+    n_rail_beams : 1, or 2 with a flexible web: nodes ``n_rail .. 2 n_rail - 1`` are then
+        the foot beam's, station by station under the head nodes ``0 .. n_rail - 1``.
     sleeper_nodes : (n_sleepers, n_per_sleeper) node indices along each sleeper.
     sleeper_node_weights : (n_per_sleeper,) share of the pad carried by each node.
     joints : (n_joints, 2) node pairs (end of one section, start of the next).
@@ -63,6 +68,8 @@ class RingMesh:
     joint_arc_m: NDArray[np.float64]
     clipped: NDArray[np.bool_]
     circumference_m: float
+    rail_seat_node_at_sleeper: NDArray[np.int64]
+    n_rail_beams: int = 1
 
     @property
     def n_nodes(self) -> int:
@@ -70,7 +77,18 @@ class RingMesh:
 
     @property
     def n_rail_nodes(self) -> int:
+        """Rail stations round the ring (the head's nodes, in arc order)."""
         return int(self.rail_arc_m.shape[0])
+
+    @property
+    def n_rail_block_nodes(self) -> int:
+        """Every rail node (head and foot beams): the leading block of the DOF vector."""
+        return self.n_rail_beams * self.n_rail_nodes
+
+    @property
+    def head_elements(self) -> NDArray[np.int64]:
+        """The rail elements the wheels run on (the head beam's), in arc order of creation."""
+        return self.rail_elements[: self.rail_elements.shape[0] // self.n_rail_beams]
 
 
 def build_ring_mesh(params: TrackParameters) -> RingMesh:
@@ -143,8 +161,24 @@ def build_ring_mesh(params: TrackParameters) -> RingMesh:
     n_rail = len(rail_arc)
 
     theta_rail = rail_arc_arr / R
-    positions = [np.column_stack([R * np.cos(theta_rail), R * np.sin(theta_rail), np.zeros(n_rail)])]
-    frames = [np.stack([ring_frame(t) for t in theta_rail])]
+    rail = params.rail
+    beams = 2 if rail.flexible_web else 1
+    rail_frames = np.stack([ring_frame(t) for t in theta_rail])
+    if beams == 1:
+        heights = [0.0]
+    else:  # head and foot beams at their own centroids (z = 0 at the whole rail's)
+        from solver_bridge.rail_section import s7_split
+
+        sp = s7_split()
+        heights = [sp.upper.centroid_height_m - rail.centroid_height_m, sp.lower.centroid_height_m - rail.centroid_height_m]
+    positions = [np.column_stack([R * np.cos(theta_rail), R * np.sin(theta_rail), np.full(n_rail, zb)]) for zb in heights]
+    frames = [rail_frames for _ in heights]
+    head_elements = np.asarray(elements, dtype=np.int64)
+    rail_elements = np.vstack([head_elements + b * n_rail for b in range(beams)])
+    # a joint's spring acts at the whole rail's centroid from the head beam's end nodes (the
+    # fishplates grip the web; the foot beams' ends meet free, tied to the head's in the
+    # vertical plane at the cut)
+    all_joints = np.asarray(joints, dtype=np.int64).reshape(-1, 2)
 
     # sleepers: radial bars, rail seat at rail_seat_offset_m from the sleeper middle
     n_el_s = msh.sleeper_elements
@@ -161,13 +195,12 @@ def build_ring_mesh(params: TrackParameters) -> RingMesh:
     w[:-1] += 0.5 * seg
     w[1:] += 0.5 * seg
     w /= w.sum()
-    rail = params.rail
     z_sleeper = -(rail.centroid_height_m + 0.5 * slp.height_m)
     n_per = eta.size
     sleeper_nodes = np.zeros((n_sl, n_per), dtype=np.int64)
     seat_nodes = np.zeros(n_sl, dtype=np.int64)
     sl_elements: list[tuple[int, int]] = []
-    base = n_rail
+    base = beams * n_rail
     for j in range(n_sl):
         th = sleeper_arc[j] / R
         fr = ring_frame(th)
@@ -187,15 +220,17 @@ def build_ring_mesh(params: TrackParameters) -> RingMesh:
         positions=np.vstack(positions),
         frames=np.vstack(frames),
         rail_arc_m=rail_arc_arr,
-        rail_elements=np.asarray(elements, dtype=np.int64),
+        rail_elements=rail_elements,
         sleeper_elements=np.asarray(sl_elements, dtype=np.int64),
         sleeper_arc_m=sleeper_arc,
         rail_node_at_sleeper=rail_node_at_sleeper,
         seat_node_at_sleeper=seat_nodes,
         sleeper_nodes=sleeper_nodes,
         sleeper_node_weights=w,
-        joints=np.asarray(joints, dtype=np.int64).reshape(-1, 2),
+        joints=all_joints,
         joint_arc_m=joint_arc,
         clipped=clipped,
         circumference_m=C,
+        rail_seat_node_at_sleeper=rail_node_at_sleeper + (beams - 1) * n_rail,
+        n_rail_beams=beams,
     )

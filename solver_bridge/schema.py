@@ -86,6 +86,8 @@ def validate(record: Any, prefix: str = "") -> None:
                     validate(item, f"{path}[{i}].")
                 elif isinstance(item, (int, float)) and "lo" in meta:
                     _check_number(f"{path}[{i}]", item, meta)
+        elif isinstance(value, bool):
+            continue  # a switch: its type was checked when it was read
         elif isinstance(value, (int, float)) and "lo" in meta:
             _check_number(path, value, meta)
     check = getattr(record, "_check", None)

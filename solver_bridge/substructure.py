@@ -2,7 +2,7 @@
 
 Each sleeper with its pads touches the rail only through its fastening at one rail
 node, so the dynamic stiffness of the whole ring reduces, frequency by frequency and
-without approximation, to the rail DOFs plus a 6x6 block per rail seat:
+without approximation, to the rail DOFs plus a 7x7 block per rail seat:
 
     Z_rail(w) = Z_RR(w) - sum_j Z_Rj(w) Z_jj(w)^-1 Z_jR(w)
 
@@ -54,16 +54,17 @@ class CondensedRail:
 
     def __init__(self, model: TrackModel) -> None:
         mesh = model.mesh
-        n_r = DOF_PER_NODE * mesh.n_rail_nodes
+        n_r = DOF_PER_NODE * mesh.n_rail_block_nodes
         self.n_rail_dofs = n_r
         eta = model.params.material.loss_factor
         mats = [model.steel_stiffness(), model.resilient_stiffness(), model.damping(), model.mass()]
         self.eta = eta
         rr = [m[:n_r, :n_r].tocsc() for m in mats]
-        seats = np.concatenate([node_dofs(int(nd)) for nd in mesh.rail_node_at_sleeper])
+        seats = np.concatenate([node_dofs(int(nd)) for nd in mesh.rail_seat_node_at_sleeper])
         blocks = sp.coo_matrix(
-            (np.ones(36 * len(mesh.rail_node_at_sleeper)),
-             (np.repeat(seats.reshape(-1, 6), 6, axis=1).ravel(), np.tile(seats.reshape(-1, 6), (1, 6)).ravel())),
+            (np.ones(DOF_PER_NODE**2 * len(mesh.rail_seat_node_at_sleeper)),
+             (np.repeat(seats.reshape(-1, DOF_PER_NODE), DOF_PER_NODE, axis=1).ravel(),
+              np.tile(seats.reshape(-1, DOF_PER_NODE), (1, DOF_PER_NODE)).ravel())),
             shape=(n_r, n_r),
         )
         pattern, self.rr_data = on_shared_pattern(rr, blocks)
@@ -77,7 +78,7 @@ class CondensedRail:
         self.seat_group: list[int] = []
         self.seat_positions: list[NDArray[np.int64]] = []
         for j in range(model.params.layout.n_sleepers):
-            r = node_dofs(int(mesh.rail_node_at_sleeper[j]))
+            r = node_dofs(int(mesh.rail_seat_node_at_sleeper[j]))
             s = np.concatenate([node_dofs(int(nd)) for nd in mesh.sleeper_nodes[j]])
             local = tuple(
                 np.hstack([m[r][:, s].toarray().ravel(), m[s][:, s].toarray().ravel()]) for m in dense
@@ -88,7 +89,8 @@ class CondensedRail:
                 groups[key] = len(self.group_mats)
                 ns = s.size
                 self.group_mats.append(
-                    tuple(np.concatenate([loc[: 6 * ns].reshape(6, ns).ravel(), loc[6 * ns:]]) for loc in local)
+                    tuple(np.concatenate([loc[: DOF_PER_NODE * ns].reshape(DOF_PER_NODE, ns).ravel(), loc[DOF_PER_NODE * ns:]])
+                          for loc in local)
                 )
             self.seat_group.append(groups[key])
             cc, rw = np.meshgrid(r, r, indexing="ij")  # column-major key: col * n + row
@@ -98,17 +100,18 @@ class CondensedRail:
                 raise RuntimeError("seat block missing from the rail pattern")
             self.seat_positions.append(pos)
         self.n_sleeper_dofs = DOF_PER_NODE * mesh.sleeper_nodes.shape[1]
-        self._banded_layout(pattern, mesh.n_rail_nodes)
+        self._banded_layout(pattern, mesh.n_rail_nodes, mesh.n_rail_beams)
         self.seat_group_arr = np.asarray(self.seat_group)
         self.seat_positions_arr = np.asarray(self.seat_positions)
 
-    def _banded_layout(self, pattern: sp.csc_matrix, n_nodes: int) -> None:
-        """Fold the ring (node order 0, N-1, 1, N-2, ...) so its matrix is banded, and
-        precompute where each stored entry lands in LAPACK band storage."""
+    def _banded_layout(self, pattern: sp.csc_matrix, n_nodes: int, n_beams: int = 1) -> None:
+        """Fold the ring (station order 0, N-1, 1, N-2, ...; a station's head and foot
+        nodes side by side) so its matrix is banded, and precompute where each stored
+        entry lands in LAPACK band storage."""
         fold = np.empty(n_nodes, dtype=np.int64)
         fold[0::2] = np.arange((n_nodes + 1) // 2)
         fold[1::2] = n_nodes - 1 - np.arange(n_nodes // 2)
-        node_perm = fold  # position p holds node fold[p]
+        node_perm = (fold[:, None] + n_nodes * np.arange(n_beams)[None, :]).ravel()  # position p holds node_perm[p]
         perm = (DOF_PER_NODE * node_perm[:, None] + np.arange(DOF_PER_NODE)[None, :]).ravel()
         inv = np.empty_like(perm)
         inv[perm] = np.arange(perm.size)
@@ -124,8 +127,8 @@ class CondensedRail:
         ns = self.n_sleeper_dofs
         ks, kr, c, m = self.group_mats[g]
         z = kr + (1.0 + 1j * self.eta) * ks + 1j * omega * c - omega * omega * m
-        z_rs = z[: 6 * ns].reshape(6, ns)
-        z_ss = z[6 * ns:].reshape(ns, ns)
+        z_rs = z[: DOF_PER_NODE * ns].reshape(DOF_PER_NODE, ns)
+        z_ss = z[DOF_PER_NODE * ns:].reshape(ns, ns)
         # symmetric system: Z_sR = Z_Rs^T
         return z_rs @ np.linalg.solve(z_ss, z_rs.T)
 

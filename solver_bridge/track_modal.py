@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 
 from solver_bridge.beam import rigid_offset
 from solver_bridge.modes import MODEL_VERSION, cache_dir, config_hash, craig_bampton_modes
-from solver_bridge.track_model import TrackModel
+from solver_bridge.track_model import DOF_PER_NODE, TrackModel
 from solver_bridge.track_parameters import TrackParameters
 
 _BASIS_VERSION = "modal-basis-2"  # 2: rows at the resilient DOFs for reanalysis
@@ -112,9 +112,8 @@ def modal_track(model: TrackModel, fmax_hz: float, rail_share_min: float, use_ca
     """The reduced track (cached on disk by configuration hash)."""
     path = basis_path(model.params, fmax_hz, rail_share_min)
     mesh = model.mesh
-    r = model.params.rail
-    head = r.height_m - r.centroid_height_m
-    elems = np.asarray(mesh.rail_elements, dtype=np.int64)
+    head = float(model.rail_point_offset("head")[2])
+    elems = np.asarray(mesh.head_elements, dtype=np.int64)
     arc = np.asarray(mesh.rail_arc_m, float)
     C = mesh.circumference_m
     start = arc[elems[:, 0]]
@@ -144,7 +143,9 @@ def modal_track(model: TrackModel, fmax_hz: float, rail_share_min: float, use_ca
     eta = model.params.material.loss_factor
     zeta = (c_diag + eta * k_steel / omega) / (2.0 * omega)
     n_rail = mesh.n_rail_nodes
-    rail_shapes = np.ascontiguousarray(phi[: 6 * n_rail].reshape(n_rail, 6, -1))
+    # the six rigid-section DOFs of each rail node (the twist rate moves no point on the
+    # section's symmetry plane, where the contact and the rail sensor sit)
+    rail_shapes = np.ascontiguousarray(phi[: DOF_PER_NODE * n_rail].reshape(n_rail, DOF_PER_NODE, -1)[:, :6])
     res_dofs = resilient_dofs(model)
     res_shapes = np.ascontiguousarray(phi[res_dofs])
     if use_cache:

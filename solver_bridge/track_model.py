@@ -30,7 +30,10 @@ from solver_bridge.track_parameters import TrackParameters
 STEEL_PARTS = ("rail", "sleeper")
 RESILIENT_PARTS = ("fastening_clipped", "fastening_unclipped", "pad", "joint")
 ALL_PARTS = STEEL_PARTS + RESILIENT_PARTS
-DOF_PER_NODE = 6
+# per node: u, v, w (m), theta_x, theta_y, theta_z (rad) in the node frame, and psi, the twist
+# rate about the node's x (rad/m: the rail's warping DOF; on a sleeper node its own twist rate)
+DOF_PER_NODE = 7
+_NODE_TO_LINK = np.array([0, 1, 2, 3, 4, 5, 7, 8, 9, 10, 11, 12])  # 6-DOF link columns in a 14-DOF pair
 
 
 class _Triplets:
@@ -72,13 +75,31 @@ def _element_frame(p_a: NDArray[np.float64], p_b: NDArray[np.float64], up: NDArr
 
 
 def _to_nodes(R_elem: NDArray[np.float64], F_a: NDArray[np.float64], F_b: NDArray[np.float64]) -> NDArray[np.float64]:
-    """12x12 map from node-frame DOFs to element-frame DOFs."""
-    T = np.zeros((12, 12))
+    """14x14 map from node-frame DOFs to element-frame DOFs (the twist rate is a scalar
+    about the element axis, which the node frame's x follows: identity)."""
+    T = np.zeros((14, 14))
     Ta = R_elem @ F_a.T
     Tb = R_elem @ F_b.T
     T[0:3, 0:3] = T[3:6, 3:6] = Ta
-    T[6:9, 6:9] = T[9:12, 9:12] = Tb
+    T[7:10, 7:10] = T[10:13, 10:13] = Tb
+    T[6, 6] = T[13, 13] = 1.0
     return T
+
+
+def _pair_link(B12: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A 6x12 two-node link of :func:`offset_link` over two 7-DOF nodes (twist rates unlinked)."""
+    B = np.zeros((B12.shape[0], 2 * DOF_PER_NODE))
+    B[:, _NODE_TO_LINK] = B12
+    return B
+
+
+def point_map(offset_m: NDArray[np.float64]) -> NDArray[np.float64]:
+    """3x7 map from a node's DOFs to the displacement of a point rigidly offset from it.
+
+    The twist rate moves a point only axially, by the warping function there, which is
+    zero on the section's symmetry plane (head top, foot, centroid) and left out at the
+    gauge face (it enters the longitudinal direction only)."""
+    return np.hstack([rigid_offset(np.asarray(offset_m, float)), np.zeros((3, 1))])
 
 
 @dataclass
@@ -122,14 +143,17 @@ class TrackModel:
         bottom of the foot.
         """
         r = self.params.rail
-        top = r.height_m - r.centroid_height_m
+        z_node = rail_node_height_m(self.params)
+        top = r.height_m - z_node
         if where == "head":
             return np.array([0.0, 0.0, top])
         if where == "gauge":
             return np.array([0.0, 0.5 * r.head_width_m, top - 0.008])
         if where == "neutral":
-            return np.zeros(3)
+            return np.array([0.0, 0.0, r.centroid_height_m - z_node])
         if where == "foot":
+            if self.mesh.n_rail_beams > 1:
+                raise ValueError("with a flexible web the foot is on the foot beam's nodes, not the head's")
             return np.array([0.0, 0.0, -r.centroid_height_m])
         raise ValueError(f"unknown rail point {where!r}")
 
@@ -138,7 +162,7 @@ class TrackModel:
         along ``direction`` (both in the node frame). Also the load vector of a unit force
         there (reciprocity)."""
         b = np.zeros(self.ndof)
-        b[node_dofs(node)] = np.asarray(direction, float) @ rigid_offset(np.asarray(offset_m, float))
+        b[node_dofs(node)] = np.asarray(direction, float) @ point_map(offset_m)
         return b
 
     def rail_dofs(self, component: int) -> NDArray[np.int64]:
@@ -148,6 +172,36 @@ class TrackModel:
 
 def _axes(params: TrackParameters) -> tuple[float, float]:
     return params.material.youngs_modulus_pa, params.material.shear_modulus_pa
+
+
+def rail_node_height_m(params: TrackParameters) -> float:
+    """Height above the foot bottom of the rail nodes the wheels and hammer act on: the
+    rail's centroid, or the head beam's with a flexible web."""
+    if params.rail.flexible_web:
+        from solver_bridge.rail_section import s7_split
+
+        return s7_split().upper.centroid_height_m
+    return params.rail.centroid_height_m
+
+
+def _rail_beams(params: TrackParameters, mesh: RingMesh) -> list[tuple[NDArray[np.int64], tuple[float, ...], float, float]]:
+    """(elements, beam section, warping lever at the foot's underside, node height) per rail beam."""
+    rail = params.rail
+    if mesh.n_rail_beams == 1:
+        sec = (rail.area_m2, rail.i_vertical_m4, rail.i_lateral_m4, rail.torsion_constant_m4,
+               rail.shear_centre_offset_m, rail.warping_constant_m6)
+        lever = rail.foot_warping_height_m - rail.shear_centre_height_m
+        return [(mesh.rail_elements, sec, lever, rail.centroid_height_m)]
+    from solver_bridge.rail_section import s7_split
+
+    split = s7_split()
+    n_head = mesh.head_elements.shape[0]
+    out = []
+    for part, elems in ((split.upper, mesh.rail_elements[:n_head]), (split.lower, mesh.rail_elements[n_head:])):
+        sec = (part.area_m2, part.i_vertical_m4, part.i_lateral_m4, part.torsion_constant_m4,
+               part.shear_centre_offset_m, part.warping_constant_m6)
+        out.append((elems, sec, part.foot_warping_height_m - part.shear_centre_height_m, part.centroid_height_m))
+    return out
 
 
 def assemble(params: TrackParameters) -> TrackModel:
@@ -163,18 +217,21 @@ def assemble(params: TrackParameters) -> TrackModel:
     M = {p: _Triplets() for p in STEEL_PARTS}
 
     # rail: local y lateral, z vertical -> I_y is the vertical-bending second moment
-    for a, b in mesh.rail_elements:
-        R = _element_frame(mesh.positions[a], mesh.positions[b], up)
-        L = float(np.linalg.norm(mesh.positions[b] - mesh.positions[a]))
-        ke, me = timoshenko_beam(
-            L, E, G, mat.density_kg_m3, rail.area_m2, rail.i_vertical_m4, rail.i_lateral_m4,
-            rail.torsion_constant_m4, rail.shear_coeff_lateral, rail.shear_coeff_vertical,
-            rail.shear_centre_offset_m,
-        )
-        T = _to_nodes(R, mesh.frames[a], mesh.frames[b])
-        dofs = np.concatenate([node_dofs(a), node_dofs(b)])
-        K["rail"].add(dofs, T.T @ ke @ T)
-        M["rail"].add(dofs, T.T @ me @ T)
+    beams = _rail_beams(params, mesh)
+    for elems, (area, i_v, i_l, j_t, e_sc, i_w), _, _ in beams:
+        for a, b in elems:
+            R = _element_frame(mesh.positions[a], mesh.positions[b], up)
+            L = float(np.linalg.norm(mesh.positions[b] - mesh.positions[a]))
+            ke, me = timoshenko_beam(
+                L, E, G, mat.density_kg_m3, area, i_v, i_l, j_t, rail.shear_coeff_lateral,
+                rail.shear_coeff_vertical, e_sc, warping_constant_m6=i_w,
+            )
+            T = _to_nodes(R, mesh.frames[a], mesh.frames[b])
+            dofs = np.concatenate([node_dofs(a), node_dofs(b)])
+            K["rail"].add(dofs, T.T @ ke @ T)
+            M["rail"].add(dofs, T.T @ me @ T)
+    if mesh.n_rail_beams == 2:
+        _add_web(K["rail"], params, mesh)
 
     # sleepers: element x radial, y along the rail (width b), z vertical (height h)
     b_w, h = slp.width_m, slp.height_m
@@ -186,16 +243,22 @@ def assemble(params: TrackParameters) -> TrackModel:
     for a, b in mesh.sleeper_elements:
         R = _element_frame(mesh.positions[a], mesh.positions[b], up)
         L = float(np.linalg.norm(mesh.positions[b] - mesh.positions[a]))
-        ke, me = timoshenko_beam(L, E, G, mat.density_kg_m3, a_s, i_vert, i_horz, j_s, kappa, kappa)
+        # a solid bar's warping is negligible: Saint-Venant torsion on the cubic twist
+        ke, me = timoshenko_beam(L, E, G, mat.density_kg_m3, a_s, i_vert, i_horz, j_s, kappa, kappa,
+                                 warping_constant_m6=0.0)
         T = _to_nodes(R, mesh.frames[a], mesh.frames[b])
         dofs = np.concatenate([node_dofs(a), node_dofs(b)])
         K["sleeper"].add(dofs, T.T @ ke @ T)
         M["sleeper"].add(dofs, T.T @ me @ T)
 
     # fastenings: rail foot point to sleeper top point, footprint rotational stiffness
-    foot = np.array([0.0, 0.0, -rail.centroid_height_m])
+    _, _, lever, z_seat_node = beams[-1]
+    foot = np.array([0.0, 0.0, -z_seat_node])
     top = np.array([0.0, 0.0, 0.5 * h])
-    B = offset_link(foot, top)
+    B = _pair_link(offset_link(foot, top))
+    # the rail's twist rate turns the foot's underside about the vertical (warping), where the
+    # footprint's yaw stiffness acts: foot yaw = theta_z - psi * (z_foot_warp - z_shear_centre)
+    B[5, 6] = -lever
     w_f, a_p = rail.foot_width_m, params.fastening.pad_length_m
 
     def footprint(kx: float, ky: float, kz: float, roll: float) -> NDArray[np.float64]:
@@ -205,14 +268,14 @@ def assemble(params: TrackParameters) -> TrackModel:
         sd = params.fastening.clipped if mesh.clipped[j] else params.fastening.unclipped
         part = "fastening_clipped" if mesh.clipped[j] else "fastening_unclipped"
         roll = params.fastening.clamp_roll_factor if mesh.clipped[j] else 1.0
-        dofs = np.concatenate([node_dofs(int(mesh.rail_node_at_sleeper[j])), node_dofs(int(mesh.seat_node_at_sleeper[j]))])
+        dofs = np.concatenate([node_dofs(int(mesh.rail_seat_node_at_sleeper[j])), node_dofs(int(mesh.seat_node_at_sleeper[j]))])
         K[part].add(dofs, B.T @ np.diag(footprint(*sd.k, roll)) @ B)
         C[part].add(dofs, B.T @ np.diag(footprint(*sd.c, roll)) @ B)
 
     # pads: grounded at the sleeper bottom, spread along the sleeper by tributary length;
     # across the sleeper's width they resist its roll (rotation about its own axis)
     bottom = np.array([0.0, 0.0, -0.5 * h])
-    Pb = np.vstack([rigid_offset(bottom), np.hstack([np.zeros((3, 3)), np.eye(3)])])
+    Pb = np.vstack([point_map(bottom), np.hstack([np.zeros((3, 3)), np.eye(3), np.zeros((3, 1))])])
     pad = params.pad.spring
     for j in range(params.layout.n_sleepers):
         for node, wgt in zip(mesh.sleeper_nodes[j], mesh.sleeper_node_weights):
@@ -231,7 +294,10 @@ def assemble(params: TrackParameters) -> TrackModel:
         jp.axial_n_per_m, jp.shear_lateral_n_per_m, jp.shear_vertical_n_per_m,
         jp.torsion_nm_per_rad, jp.bending_vertical_nm_per_rad, jp.bending_lateral_nm_per_rad,
     ])
-    Bj = offset_link(np.zeros(3), np.zeros(3))
+    # fishplates leave the rail ends free to warp; the spring acts at the rail's centroid
+    # (from the head beam's nodes with a flexible web)
+    z_c = np.array([0.0, 0.0, rail.centroid_height_m - rail_node_height_m(params)])
+    Bj = _pair_link(offset_link(z_c, z_c))
     for a, b in mesh.joints:
         dofs = np.concatenate([node_dofs(int(a)), node_dofs(int(b))])
         K["joint"].add(dofs, Bj.T @ np.diag(kj) @ Bj)
@@ -245,3 +311,45 @@ def assemble(params: TrackParameters) -> TrackModel:
         M={p: M[p].matrix(n) for p in STEEL_PARTS},
         ndof=n,
     )
+
+
+def _add_web(K: _Triplets, params: TrackParameters, mesh: RingMesh) -> None:
+    """The web between the head and foot beams, station by station, over its share of rail.
+
+    In the vertical plane the two halves of the web meet at the cut: a stiff tie of the
+    cut point's x and z (plane sections, so the pair bends vertically as the whole rail).
+    Laterally and in twist the web is a plate strip in cylindrical bending between the
+    head's web root and the foot's (an Euler beam along z of length h, EI = D * length,
+    D = E t^3 / 12 (1 - nu^2)): the head sways and rolls on it. Relative yaw is free:
+    the two beams' different lateral bending is the rail's warping.
+    """
+    from solver_bridge.rail_section import s7_split
+
+    split = s7_split()
+    mat = params.material
+    n = mesh.n_rail_nodes
+    trib = np.zeros(n)
+    for a, b in mesh.head_elements:
+        half = 0.5 * float(np.linalg.norm(mesh.positions[b] - mesh.positions[a]))
+        trib[a] += half
+        trib[b] += half
+    z_u, z_l = split.upper.centroid_height_m, split.lower.centroid_height_m
+    h = split.web_top_m - split.web_bottom_m
+    t = split.web_thickness_m
+    d_plate = mat.youngs_modulus_pa * t**3 / (12.0 * (1.0 - mat.poisson_ratio**2))
+    tie = offset_link(np.array([0.0, 0.0, split.cut_height_m - z_u]), np.array([0.0, 0.0, split.cut_height_m - z_l]))
+    tie = _pair_link(tie)[[0, 2]]
+    # plate-strip DOFs (v_bottom, s_bottom, v_top, s_top), s = dv/dz = -theta_x
+    P = np.zeros((4, 2 * DOF_PER_NODE))
+    P[0, DOF_PER_NODE:] = point_map(np.array([0.0, 0.0, split.web_bottom_m - z_l]))[1]
+    P[1, DOF_PER_NODE + 3] = -1.0
+    P[2, :DOF_PER_NODE] = point_map(np.array([0.0, 0.0, split.web_top_m - z_u]))[1]
+    P[3, 3] = -1.0
+    unit = np.array([[12.0, 6 * h, -12.0, 6 * h], [6 * h, 4 * h * h, -6 * h, 2 * h * h],
+                     [-12.0, -6 * h, 12.0, -6 * h], [6 * h, 2 * h * h, -6 * h, 4 * h * h]]) / h**3
+    for i in range(n):
+        dofs = np.concatenate([node_dofs(i), node_dofs(i + n)])
+        # the tie: 100 times the web's own compression stiffness, rigid beside everything it joins
+        k_tie = 100.0 * mat.youngs_modulus_pa * t * trib[i] / h
+        K.add(dofs, k_tie * tie.T @ tie)
+        K.add(dofs, P.T @ (d_plate * trib[i] * unit) @ P)

@@ -143,6 +143,10 @@ def test_s7_properties() -> None:
     assert p.head_width_m == pytest.approx(0.025) and p.foot_width_m == pytest.approx(0.05)
     # Plausibility of J: head, web and foot as separate rectangles give about 2 cm^4.
     assert 1e-8 < p.torsion_constant_m4 < 4e-8
+    # Warping: head (25 x ~15 mm) and foot (50 x ~5 mm) as flanges ~50 mm apart give
+    # I_w ~ h^2 I_head I_foot / (I_head + I_foot) ~ 3.7e-11 m^6.
+    assert 2.5e-11 < p.warping_constant_m6 < 4.5e-11
+    assert 0.0 < p.foot_warping_height_m < p.shear_centre_height_m
 
 
 def test_s7_grid_refinement() -> None:
@@ -152,6 +156,8 @@ def test_s7_grid_refinement() -> None:
     assert fine.shear_centre_height_m == pytest.approx(coarse.shear_centre_height_m, rel=0.03)
     assert fine.shear_coeff_vertical == pytest.approx(coarse.shear_coeff_vertical, rel=0.03)
     assert fine.shear_coeff_lateral == pytest.approx(coarse.shear_coeff_lateral, rel=0.03)
+    assert fine.warping_constant_m6 == pytest.approx(coarse.warping_constant_m6, rel=0.03)
+    assert fine.foot_warping_height_m == pytest.approx(coarse.foot_warping_height_m, abs=3e-4)
 
 
 def test_invalid_input_is_rejected() -> None:

@@ -150,3 +150,51 @@ def test_low_memory_mode_solver_gives_the_same_modes():
     assert np.allclose(np.sqrt(l2), np.sqrt(l1), rtol=1e-8)
     M = model.mass()
     assert np.allclose(p2.T @ (M @ p2), np.eye(l2.size), atol=1e-9)
+
+
+def test_split_rail_partitions_the_section_and_its_flanges_give_the_warping():
+    """Head and foot parts (cut at mid-web) add up to the whole S7: area, lateral and
+    (with the parallel-axis terms) vertical second moments exactly; their lateral bending
+    about the two shear centres is the rail's warping (two-flange I_w = h^2 I_u I_l /
+    (I_u + I_l)) within 2 % of the section's own warping function."""
+    from solver_bridge.rail_section import s7_properties, s7_split
+
+    whole, sp = s7_properties(), s7_split()
+    u, lo = sp.upper, sp.lower
+    area = u.area_m2 + lo.area_m2
+    zc = (u.area_m2 * u.centroid_height_m + lo.area_m2 * lo.centroid_height_m) / area
+    i_v = u.i_vertical_m4 + lo.i_vertical_m4 + u.area_m2 * (u.centroid_height_m - zc) ** 2 \
+        + lo.area_m2 * (lo.centroid_height_m - zc) ** 2
+    assert np.isclose(area, whole.area_m2, rtol=1e-9)
+    assert np.isclose(zc, whole.centroid_height_m, rtol=1e-9)
+    assert np.isclose(i_v, whole.i_vertical_m4, rtol=1e-9)
+    assert np.isclose(u.i_lateral_m4 + lo.i_lateral_m4, whole.i_lateral_m4, rtol=1e-9)
+    h = u.shear_centre_height_m - lo.shear_centre_height_m
+    iw_two_flange = h * h * u.i_lateral_m4 * lo.i_lateral_m4 / (u.i_lateral_m4 + lo.i_lateral_m4)
+    assert abs(iw_two_flange / whole.warping_constant_m6 - 1) < 0.02
+
+
+def test_flexible_web_keeps_the_vertical_and_frees_the_head_laterally():
+    """With the web as a plate between head and foot beams (tied in the vertical plane),
+    the vertical receptance over sleeper 75 is the single beam's: its resonances of at
+    least 3 dB prominence within 1.5 %, the median level within 0.3 dB (150 Hz-3 kHz);
+    while the gauge-face receptance is higher at low frequency: the head sways and rolls
+    on the 5.9 mm web over a clamped foot, which a rigid section cannot."""
+    from scipy.signal import find_peaks
+
+    base = TrackParameters()
+    flex = replace(base, rail=replace(base.rail, flexible_web=True))
+    f = frequency_grid(150.0, 3000.0, 200)
+    out = {}
+    for name, p in (("beam", base), ("web", flex)):
+        model = assemble(p)
+        assert model.mesh.n_rail_beams == (2 if name == "web" else 1)
+        for d in ("z", "y"):
+            b = hammer_vectors(model, d, p.layout.sensor_sleeper)
+            out[name, d] = 20 * np.log10(np.abs(point_receptance(model, b, b, f[:1] if d == "y" else f)))
+    peaks = {k: f[find_peaks(out[k, "z"], prominence=3.0)[0]] for k in ("beam", "web")}
+    assert len(peaks["beam"]) >= 2 and len(peaks["beam"]) == len(peaks["web"]), peaks
+    assert np.all(np.abs(peaks["web"] / peaks["beam"] - 1) < 0.015), peaks
+    assert np.median(np.abs(out["web", "z"] - out["beam", "z"])) < 0.3
+    static_y = out["web", "y"][0] - out["beam", "y"][0]
+    assert static_y > 1.0, static_y
