@@ -10,14 +10,6 @@ with translational and rotary inertia. The shear centre may sit off the centroid
 (vertical offset ``e_z``): then lateral shear and bending act on the shear-centre line
 (v_s = v - e_z * theta_x) while inertia acts at the centroid, which is what couples
 lateral bending and torsion of a flat-bottom rail.
-
-With a warping constant the element is Vlasov's thin-walled beam: a seventh DOF per
-node, the twist rate ``psi = d theta_x / dx``, and cubic (Hermite) twist, so the
-torsional stiffness per unit length grows as ``G J + E I_w k^2`` with the wavenumber
-``k``. For the S7 rail (I_w = 3.3e-11 m^6, J = 2.5e-8 m^4) the warping term equals
-Saint-Venant's at a 0.5 m wavelength and is four times it at two spans: the rail's
-lateral-torsional modes (BRIEF section 4, T2y-T6y) need it. Local DOF order per node
-is then ``(u, v, w, theta_x, theta_y, theta_z, psi)``, 14x14 per element.
 """
 
 from __future__ import annotations
@@ -76,29 +68,6 @@ def plane_bending(
     return k, mt + mr
 
 
-def warping_torsion(
-    length_m: float, gj_nm2: float, eiw_nm4: float, rho_ip_kg_m: float, rho_iw_kg_m3: float
-) -> tuple[Array, Array]:
-    """Stiffness and mass of non-uniform (Vlasov) torsion, DOFs ``(theta1, psi1, theta2, psi2)``.
-
-    Cubic Hermite twist: the strain energy ``1/2 int (G J theta'^2 + E I_w theta''^2)``
-    and the kinetic energy ``1/2 int (rho I_p theta_dot^2 + rho I_w theta_dot'^2)``
-    (the second, warping inertia, is small but keeps the mass consistent). Exact for
-    static non-uniform torsion with ``G J = 0``; with ``E I_w = 0`` it is a (converging)
-    cubic Saint-Venant element. Returns ``(K, M)``, 4x4.
-    """
-    L = length_m
-    shear_like = np.array([[36.0, 3 * L, -36.0, 3 * L], [3 * L, 4 * L * L, -3 * L, -L * L],
-                           [-36.0, -3 * L, 36.0, -3 * L], [3 * L, -L * L, -3 * L, 4 * L * L]]) / (30.0 * L)
-    bending_like = np.array([[12.0, 6 * L, -12.0, 6 * L], [6 * L, 4 * L * L, -6 * L, 2 * L * L],
-                             [-12.0, -6 * L, 12.0, -6 * L], [6 * L, 2 * L * L, -6 * L, 4 * L * L]]) / L**3
-    consistent = L / 420.0 * np.array([[156.0, 22 * L, 54.0, -13 * L], [22 * L, 4 * L * L, 13 * L, -3 * L * L],
-                                       [54.0, 13 * L, 156.0, -22 * L], [-13 * L, -3 * L * L, -22 * L, 4 * L * L]])
-    k = gj_nm2 * shear_like + eiw_nm4 * bending_like
-    m = rho_ip_kg_m * consistent + rho_iw_kg_m3 * shear_like
-    return k, m
-
-
 def timoshenko_beam(
     length_m: float,
     youngs_modulus_pa: float,
@@ -111,61 +80,13 @@ def timoshenko_beam(
     shear_coeff_y: float,
     shear_coeff_z: float,
     shear_centre_z_m: float = 0.0,
-    warping_constant_m6: float | None = None,
 ) -> tuple[Array, Array]:
-    """Local 12x12 stiffness and mass of a straight 3D Timoshenko beam, or 14x14 with
-    Vlasov torsion when ``warping_constant_m6`` is given (0 allowed: cubic Saint-Venant
-    torsion with the twist-rate DOF, for bars whose warping is negligible).
+    """Local 12x12 stiffness and mass of a straight 3D Timoshenko beam.
 
     ``i_y_m4`` is the second moment about the local y axis (bending in the x-z plane,
     shear along z, coefficient ``shear_coeff_z``); ``i_z_m4`` about z (x-y plane, shear
-    along y). ``shear_centre_z_m`` is the shear centre's height above the centroid;
-    the warping constant is about the shear centre.
+    along y). ``shear_centre_z_m`` is the shear centre's height above the centroid.
     """
-    if warping_constant_m6 is not None:
-        k12, m12 = _beam_without_torsion(
-            length_m, youngs_modulus_pa, shear_modulus_pa, density_kg_m3, area_m2, i_y_m4, i_z_m4,
-            shear_coeff_y, shear_coeff_z, shear_centre_z_m,
-        )
-        to14 = np.array([0, 1, 2, 3, 4, 5, 7, 8, 9, 10, 11, 12])
-        K = np.zeros((14, 14))
-        M = np.zeros((14, 14))
-        K[np.ix_(to14, to14)] = k12
-        M[np.ix_(to14, to14)] = m12
-        rho = density_kg_m3
-        kt, mt = warping_torsion(
-            length_m, shear_modulus_pa * torsion_constant_m4, youngs_modulus_pa * warping_constant_m6,
-            rho * (i_y_m4 + i_z_m4), rho * warping_constant_m6,
-        )
-        tw = [3, 6, 10, 13]
-        K[np.ix_(tw, tw)] += kt
-        M[np.ix_(tw, tw)] += mt
-        return K, M
-    K, M = _beam_without_torsion(
-        length_m, youngs_modulus_pa, shear_modulus_pa, density_kg_m3, area_m2, i_y_m4, i_z_m4,
-        shear_coeff_y, shear_coeff_z, shear_centre_z_m,
-    )
-    L, rho = length_m, density_kg_m3
-    # torsion about the shear centre (stiffness) and the centroid (inertia)
-    tx = [3, 9]
-    K[np.ix_(tx, tx)] += shear_modulus_pa * torsion_constant_m4 / L * np.array([[1.0, -1.0], [-1.0, 1.0]])
-    M[np.ix_(tx, tx)] += rho * (i_y_m4 + i_z_m4) * L / 6.0 * np.array([[2.0, 1.0], [1.0, 2.0]])
-    return K, M
-
-
-def _beam_without_torsion(
-    length_m: float,
-    youngs_modulus_pa: float,
-    shear_modulus_pa: float,
-    density_kg_m3: float,
-    area_m2: float,
-    i_y_m4: float,
-    i_z_m4: float,
-    shear_coeff_y: float,
-    shear_coeff_z: float,
-    shear_centre_z_m: float,
-) -> tuple[Array, Array]:
-    """Axial and the two bending planes of :func:`timoshenko_beam` (12x12, no torsion)."""
     E, G, rho, A, L = youngs_modulus_pa, shear_modulus_pa, density_kg_m3, area_m2, length_m
     K = np.zeros((12, 12))
     M = np.zeros((12, 12))
@@ -173,6 +94,10 @@ def _beam_without_torsion(
     ax = [0, 6]
     K[np.ix_(ax, ax)] += E * A / L * np.array([[1.0, -1.0], [-1.0, 1.0]])
     M[np.ix_(ax, ax)] += rho * A * L / 6.0 * np.array([[2.0, 1.0], [1.0, 2.0]])
+    # torsion about the shear centre (stiffness) and the centroid (inertia)
+    tx = [3, 9]
+    K[np.ix_(tx, tx)] += G * torsion_constant_m4 / L * np.array([[1.0, -1.0], [-1.0, 1.0]])
+    M[np.ix_(tx, tx)] += rho * (i_y_m4 + i_z_m4) * L / 6.0 * np.array([[2.0, 1.0], [1.0, 2.0]])
     # bending in x-y: v and theta_z = dv/dx
     kb, mb = plane_bending(L, E * i_z_m4, shear_coeff_y * G * A, rho * A, rho * i_z_m4)
     xy = [1, 5, 7, 11]

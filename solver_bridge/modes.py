@@ -34,7 +34,7 @@ from solver_bridge.schema import to_mapping
 from solver_bridge.track_model import ALL_PARTS, STEEL_PARTS, TrackModel
 from solver_bridge.track_parameters import TrackParameters
 
-MODEL_VERSION = "ring-timoshenko-vlasov-2"
+MODEL_VERSION = "ring-timoshenko-web-2"
 _SLICE_K = 320
 
 

@@ -80,12 +80,11 @@ no twist in the energy sense, for any Poisson ratio. For a section symmetric abo
 ``y = 0`` it lies on the symmetry axis; only its height is reported.
 
 *Warping constant (Vlasov).* The same warping function taken about the shear centre,
-``omega_s = omega - (z_s - z_c) y``, gives ``I_w = integral omega_s^2 dA``; the foot's
-warping lever is the least-squares ``z_w`` with ``omega_s = y (z_w - z_s)`` on the cells
-of the foot's bottom face (where the fastening acts). For S7: I_w = 3.25e-11 m^6 (a
-thin-walled estimate from the head's and foot's lateral second moments gives about
-3.7e-11), z_w = 6.0 mm above the foot bottom (the foot flange's top surface near the
-web: a thick flange's bottom face warps with its own twist, ``+ y t / 2``).
+``omega_s = omega - (z_s - z_c) y``, gives ``I_w = integral omega_s^2 dA``. For S7:
+I_w = 3.25e-11 m^6 (a thin-walled estimate from the head's and foot's lateral second
+moments gives about 3.7e-11). The beam model does not use it directly: with a flexible
+web (:func:`s7_split`) the rail's warping comes from its head and foot beams, whose
+two-flange I_w matches this one within 1 %.
 
 *Shear coefficients (energy definition).* Saint-Venant flexure (bending by a
 constant shear force ``V``, Poisson ratio ``nu``): the shear stresses satisfy
@@ -198,12 +197,6 @@ class SectionProperties:
     warping_constant_m6 : float
         Vlasov warping constant about the shear centre, ``integral omega_s^2 dA`` with the
         Saint-Venant warping function taken about the shear centre, m^6.
-    foot_warping_height_m : float
-        The height ``z_w`` with ``omega_s = y (z_w - z_s)`` fitting the warping function
-        on the foot's bottom face (least squares): the lever through which the twist rate
-        turns the foot's underside about the vertical, where a fastening's footprint
-        resists it. For a thin flange it is the flange's top surface (its mid-plane plus
-        the flange's own twist warping, ``y t / 2``), m.
     """
 
     area_m2: float
@@ -220,7 +213,6 @@ class SectionProperties:
     polar_moment_m4: float
     head_top_height_m: float
     warping_constant_m6: float = 0.0
-    foot_warping_height_m: float = 0.0
 
     def mass_per_length_kg_m(self, density_kg_m3: float = 7850.0) -> float:
         """Mass per unit length, kg/m.
@@ -577,8 +569,6 @@ def section_properties(outline: np.ndarray, grid_m: float = 2.5e-4, nu: float = 
     omega_s = fields.omega - dz_shear * r.y  # about the shear centre (y_s = 0 by symmetry)
     omega_s = omega_s - omega_s.mean()
     warping = float(np.sum(omega_s**2)) * h * h
-    bottom = r.z <= r.z.min() + 0.5 * h
-    lever = float(np.sum(r.y[bottom] * omega_s[bottom]) / np.sum(r.y[bottom] ** 2))
 
     return SectionProperties(
         area_m2=area,
@@ -595,7 +585,6 @@ def section_properties(outline: np.ndarray, grid_m: float = 2.5e-4, nu: float = 
         polar_moment_m4=iyy + izz,
         head_top_height_m=zmax - zmin,
         warping_constant_m6=warping,
-        foot_warping_height_m=zc - zmin + dz_shear + lever,
     )
 
 
@@ -669,7 +658,6 @@ def _rebased(p: SectionProperties, dz: float) -> SectionProperties:
 
     return dataclasses.replace(
         p, centroid_height_m=p.centroid_height_m + dz, shear_centre_height_m=p.shear_centre_height_m + dz,
-        foot_warping_height_m=p.foot_warping_height_m + dz,
     )
 
 

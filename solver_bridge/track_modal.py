@@ -143,9 +143,8 @@ def modal_track(model: TrackModel, fmax_hz: float, rail_share_min: float, use_ca
     eta = model.params.material.loss_factor
     zeta = (c_diag + eta * k_steel / omega) / (2.0 * omega)
     n_rail = mesh.n_rail_nodes
-    # the six rigid-section DOFs of each rail node (the twist rate moves no point on the
-    # section's symmetry plane, where the contact and the rail sensor sit)
-    rail_shapes = np.ascontiguousarray(phi[: DOF_PER_NODE * n_rail].reshape(n_rail, DOF_PER_NODE, -1)[:, :6])
+    # the head's nodes (the first n_rail; with a flexible web the foot beam's follow)
+    rail_shapes = np.ascontiguousarray(phi[: DOF_PER_NODE * n_rail].reshape(n_rail, DOF_PER_NODE, -1))
     res_dofs = resilient_dofs(model)
     res_shapes = np.ascontiguousarray(phi[res_dofs])
     if use_cache:

@@ -30,10 +30,7 @@ from solver_bridge.track_parameters import TrackParameters
 STEEL_PARTS = ("rail", "sleeper")
 RESILIENT_PARTS = ("fastening_clipped", "fastening_unclipped", "pad", "joint")
 ALL_PARTS = STEEL_PARTS + RESILIENT_PARTS
-# per node: u, v, w (m), theta_x, theta_y, theta_z (rad) in the node frame, and psi, the twist
-# rate about the node's x (rad/m: the rail's warping DOF; on a sleeper node its own twist rate)
-DOF_PER_NODE = 7
-_NODE_TO_LINK = np.array([0, 1, 2, 3, 4, 5, 7, 8, 9, 10, 11, 12])  # 6-DOF link columns in a 14-DOF pair
+DOF_PER_NODE = 6
 
 
 class _Triplets:
@@ -75,31 +72,18 @@ def _element_frame(p_a: NDArray[np.float64], p_b: NDArray[np.float64], up: NDArr
 
 
 def _to_nodes(R_elem: NDArray[np.float64], F_a: NDArray[np.float64], F_b: NDArray[np.float64]) -> NDArray[np.float64]:
-    """14x14 map from node-frame DOFs to element-frame DOFs (the twist rate is a scalar
-    about the element axis, which the node frame's x follows: identity)."""
-    T = np.zeros((14, 14))
+    """12x12 map from node-frame DOFs to element-frame DOFs."""
+    T = np.zeros((12, 12))
     Ta = R_elem @ F_a.T
     Tb = R_elem @ F_b.T
     T[0:3, 0:3] = T[3:6, 3:6] = Ta
-    T[7:10, 7:10] = T[10:13, 10:13] = Tb
-    T[6, 6] = T[13, 13] = 1.0
+    T[6:9, 6:9] = T[9:12, 9:12] = Tb
     return T
 
 
-def _pair_link(B12: NDArray[np.float64]) -> NDArray[np.float64]:
-    """A 6x12 two-node link of :func:`offset_link` over two 7-DOF nodes (twist rates unlinked)."""
-    B = np.zeros((B12.shape[0], 2 * DOF_PER_NODE))
-    B[:, _NODE_TO_LINK] = B12
-    return B
-
-
 def point_map(offset_m: NDArray[np.float64]) -> NDArray[np.float64]:
-    """3x7 map from a node's DOFs to the displacement of a point rigidly offset from it.
-
-    The twist rate moves a point only axially, by the warping function there, which is
-    zero on the section's symmetry plane (head top, foot, centroid) and left out at the
-    gauge face (it enters the longitudinal direction only)."""
-    return np.hstack([rigid_offset(np.asarray(offset_m, float)), np.zeros((3, 1))])
+    """3x6 map from a node's DOFs to the displacement of a point rigidly offset from it."""
+    return rigid_offset(np.asarray(offset_m, float))
 
 
 @dataclass
@@ -184,23 +168,20 @@ def rail_node_height_m(params: TrackParameters) -> float:
     return params.rail.centroid_height_m
 
 
-def _rail_beams(params: TrackParameters, mesh: RingMesh) -> list[tuple[NDArray[np.int64], tuple[float, ...], float, float]]:
-    """(elements, beam section, warping lever at the foot's underside, node height) per rail beam."""
+def _rail_beams(params: TrackParameters, mesh: RingMesh) -> list[tuple[NDArray[np.int64], tuple[float, ...], float]]:
+    """(elements, beam section, node height above the foot bottom) per rail beam."""
     rail = params.rail
     if mesh.n_rail_beams == 1:
-        sec = (rail.area_m2, rail.i_vertical_m4, rail.i_lateral_m4, rail.torsion_constant_m4,
-               rail.shear_centre_offset_m, rail.warping_constant_m6)
-        lever = rail.foot_warping_height_m - rail.shear_centre_height_m
-        return [(mesh.rail_elements, sec, lever, rail.centroid_height_m)]
+        sec = (rail.area_m2, rail.i_vertical_m4, rail.i_lateral_m4, rail.torsion_constant_m4, rail.shear_centre_offset_m)
+        return [(mesh.rail_elements, sec, rail.centroid_height_m)]
     from solver_bridge.rail_section import s7_split
 
     split = s7_split()
     n_head = mesh.head_elements.shape[0]
     out = []
     for part, elems in ((split.upper, mesh.rail_elements[:n_head]), (split.lower, mesh.rail_elements[n_head:])):
-        sec = (part.area_m2, part.i_vertical_m4, part.i_lateral_m4, part.torsion_constant_m4,
-               part.shear_centre_offset_m, part.warping_constant_m6)
-        out.append((elems, sec, part.foot_warping_height_m - part.shear_centre_height_m, part.centroid_height_m))
+        sec = (part.area_m2, part.i_vertical_m4, part.i_lateral_m4, part.torsion_constant_m4, part.shear_centre_offset_m)
+        out.append((elems, sec, part.centroid_height_m))
     return out
 
 
@@ -218,13 +199,13 @@ def assemble(params: TrackParameters) -> TrackModel:
 
     # rail: local y lateral, z vertical -> I_y is the vertical-bending second moment
     beams = _rail_beams(params, mesh)
-    for elems, (area, i_v, i_l, j_t, e_sc, i_w), _, _ in beams:
+    for elems, (area, i_v, i_l, j_t, e_sc), _ in beams:
         for a, b in elems:
             R = _element_frame(mesh.positions[a], mesh.positions[b], up)
             L = float(np.linalg.norm(mesh.positions[b] - mesh.positions[a]))
             ke, me = timoshenko_beam(
                 L, E, G, mat.density_kg_m3, area, i_v, i_l, j_t, rail.shear_coeff_lateral,
-                rail.shear_coeff_vertical, e_sc, warping_constant_m6=i_w,
+                rail.shear_coeff_vertical, e_sc,
             )
             T = _to_nodes(R, mesh.frames[a], mesh.frames[b])
             dofs = np.concatenate([node_dofs(a), node_dofs(b)])
@@ -243,22 +224,17 @@ def assemble(params: TrackParameters) -> TrackModel:
     for a, b in mesh.sleeper_elements:
         R = _element_frame(mesh.positions[a], mesh.positions[b], up)
         L = float(np.linalg.norm(mesh.positions[b] - mesh.positions[a]))
-        # a solid bar's warping is negligible: Saint-Venant torsion on the cubic twist
-        ke, me = timoshenko_beam(L, E, G, mat.density_kg_m3, a_s, i_vert, i_horz, j_s, kappa, kappa,
-                                 warping_constant_m6=0.0)
+        ke, me = timoshenko_beam(L, E, G, mat.density_kg_m3, a_s, i_vert, i_horz, j_s, kappa, kappa)
         T = _to_nodes(R, mesh.frames[a], mesh.frames[b])
         dofs = np.concatenate([node_dofs(a), node_dofs(b)])
         K["sleeper"].add(dofs, T.T @ ke @ T)
         M["sleeper"].add(dofs, T.T @ me @ T)
 
     # fastenings: rail foot point to sleeper top point, footprint rotational stiffness
-    _, _, lever, z_seat_node = beams[-1]
+    _, _, z_seat_node = beams[-1]
     foot = np.array([0.0, 0.0, -z_seat_node])
     top = np.array([0.0, 0.0, 0.5 * h])
-    B = _pair_link(offset_link(foot, top))
-    # the rail's twist rate turns the foot's underside about the vertical (warping), where the
-    # footprint's yaw stiffness acts: foot yaw = theta_z - psi * (z_foot_warp - z_shear_centre)
-    B[5, 6] = -lever
+    B = offset_link(foot, top)
     w_f, a_p = rail.foot_width_m, params.fastening.pad_length_m
 
     def footprint(kx: float, ky: float, kz: float, roll: float) -> NDArray[np.float64]:
@@ -275,7 +251,7 @@ def assemble(params: TrackParameters) -> TrackModel:
     # pads: grounded at the sleeper bottom, spread along the sleeper by tributary length;
     # across the sleeper's width they resist its roll (rotation about its own axis)
     bottom = np.array([0.0, 0.0, -0.5 * h])
-    Pb = np.vstack([point_map(bottom), np.hstack([np.zeros((3, 3)), np.eye(3), np.zeros((3, 1))])])
+    Pb = np.vstack([rigid_offset(bottom), np.hstack([np.zeros((3, 3)), np.eye(3)])])
     pad = params.pad.spring
     for j in range(params.layout.n_sleepers):
         for node, wgt in zip(mesh.sleeper_nodes[j], mesh.sleeper_node_weights):
@@ -294,10 +270,9 @@ def assemble(params: TrackParameters) -> TrackModel:
         jp.axial_n_per_m, jp.shear_lateral_n_per_m, jp.shear_vertical_n_per_m,
         jp.torsion_nm_per_rad, jp.bending_vertical_nm_per_rad, jp.bending_lateral_nm_per_rad,
     ])
-    # fishplates leave the rail ends free to warp; the spring acts at the rail's centroid
-    # (from the head beam's nodes with a flexible web)
+    # the spring acts at the rail's centroid (from the head beam's nodes with a flexible web)
     z_c = np.array([0.0, 0.0, rail.centroid_height_m - rail_node_height_m(params)])
-    Bj = _pair_link(offset_link(z_c, z_c))
+    Bj = offset_link(z_c, z_c)
     for a, b in mesh.joints:
         dofs = np.concatenate([node_dofs(int(a)), node_dofs(int(b))])
         K["joint"].add(dofs, Bj.T @ np.diag(kj) @ Bj)
@@ -338,7 +313,7 @@ def _add_web(K: _Triplets, params: TrackParameters, mesh: RingMesh) -> None:
     t = split.web_thickness_m
     d_plate = mat.youngs_modulus_pa * t**3 / (12.0 * (1.0 - mat.poisson_ratio**2))
     tie = offset_link(np.array([0.0, 0.0, split.cut_height_m - z_u]), np.array([0.0, 0.0, split.cut_height_m - z_l]))
-    tie = _pair_link(tie)[[0, 2]]
+    tie = tie[[0, 2]]
     # plate-strip DOFs (v_bottom, s_bottom, v_top, s_top), s = dv/dz = -theta_x
     P = np.zeros((4, 2 * DOF_PER_NODE))
     P[0, DOF_PER_NODE:] = point_map(np.array([0.0, 0.0, split.web_bottom_m - z_l]))[1]

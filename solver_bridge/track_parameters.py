@@ -116,17 +116,6 @@ class RailSection:
         "deforms at a span of twice the rail height, which a beam cannot represent)",
     )
     shear_coeff_lateral: float = param(default_factory=lambda: _s7_default("shear_coeff_lateral"), lo=0.05, hi=1.0)
-    warping_constant_m6: float = param(
-        0.0, unit="m6", lo=0.0, hi=1e-6,
-        doc="Vlasov warping constant about the shear centre; 0 (the default) = Saint-Venant torsion only. The "
-        "S7 section's is 3.25e-11 (rail_section.s7_properties().warping_constant_m6): it stiffens the rail's "
-        "twist at short wavelengths (G J + E I_w k^2: equal to Saint-Venant's at 0.5 m, four times it at two "
-        "spans). Off by default because a rigid section with warping but without the web's bending moves the "
-        "lateral-torsional peaks the wrong way (measured on the calibrated rig: T4y 1896 Hz -> none within "
-        "15 %, T6y 4710 -> 4246 Hz; lateral mean error 6.8 -> 9.0 %): the measured T2y/T3y torsion peaks "
-        "lie below even Saint-Venant's, which only the web's flexibility gives (flexible_web, where warping "
-        "comes from the two beams and this field is not used)",
-    )
     flexible_web: bool = param(
         False,
         doc="the rail as two beams, head and foot (the S7 section cut at mid-web), tied rigidly in the vertical "
@@ -136,12 +125,6 @@ class RailSection:
         "beam's (the parts partition the section). On: area, second moments, torsion and warping come from "
         "the S7 outline's two parts (rail_section.s7_split) and the single-beam section fields are not used, "
         "except the two shear coefficients, applied to both parts",
-    )
-    foot_warping_height_m: float = param(
-        default_factory=lambda: _s7_default("foot_warping_height_m"), unit="m", lo=0.0, hi=0.5,
-        doc="height above the foot bottom at which the foot warps as a thin flange: the twist rate turns the "
-        "foot's underside about the vertical by (this - shear_centre_height_m) * dtheta/dx, which the "
-        "fastening footprint's yaw stiffness resists (a clamped foot restrains warping)",
     )
 
     @property

@@ -71,65 +71,8 @@ def test_rigid_offset_is_small_rotation_cross_product():
     assert np.allclose(rigid_offset(r) @ u, np.cross(theta, r))
 
 
-def _torsion_bar(n_el: int, L: float, GJ: float, EIw: float, rho_ip: float, rho_iw: float = 0.0):
-    from solver_bridge.beam import warping_torsion
-
-    le = L / n_el
-    K = np.zeros((2 * n_el + 2,) * 2)
-    M = np.zeros_like(K)
-    for e in range(n_el):
-        k, m = warping_torsion(le, GJ, EIw, rho_ip, rho_iw)
-        d = slice(2 * e, 2 * e + 4)
-        K[d, d] += k
-        M[d, d] += m
-    return K, M
-
-
-def test_vlasov_torsion_frequencies_follow_gj_plus_eiw_k2():
-    """A rail-like bar twisted between fork supports (theta = 0, free warping): the
-    frequencies are k sqrt((G J + E I_w k^2) / (rho I_p)), k = n pi / L -- with the S7's
-    warping the 0.5 m wave is twice as stiff as Saint-Venant's alone."""
-    L, GJ, EIw, rho_ip = 1.0, 80e9 * 2.5e-8, 210e9 * 3.25e-11, 7850 * 5.8e-7
-    K, M = _torsion_bar(40, L, GJ, EIw, rho_ip)
-    free = [i for i in range(K.shape[0]) if i not in (0, K.shape[0] - 2)]
-    f_fe = np.sqrt(sla.eigh(K[np.ix_(free, free)], M[np.ix_(free, free)], eigvals_only=True))[:4] / (2 * np.pi)
-    k = np.arange(1, 5) * np.pi / L
-    f_th = k * np.sqrt((GJ + EIw * k**2) / rho_ip) / (2 * np.pi)
-    assert np.allclose(f_fe, f_th, rtol=2e-3)
-    K0, M0 = _torsion_bar(40, L, GJ, 0.0, rho_ip)
-    f_sv = np.sqrt(sla.eigh(K0[np.ix_(free, free)], M0[np.ix_(free, free)], eigvals_only=True))[:4] / (2 * np.pi)
-    assert f_fe[3] / f_sv[3] > 1.2, "warping stiffens the 0.5 m wave by a fifth"
-
-
-def test_restrained_warping_cantilever_twist_matches_vlasov():
-    """End torque on a bar clamped with warping restrained: theta(L) = T/(GJ) (L - tanh(lam L)/lam)."""
-    L, GJ, EIw, T = 0.125, 80e9 * 2.5e-8, 210e9 * 3.25e-11, 10.0  # one sleeper span
-    K, _ = _torsion_bar(20, L, GJ, EIw, 1.0)
-    free = np.arange(2, K.shape[0])
-    f = np.zeros(free.size)
-    f[-2] = T
-    theta = np.linalg.solve(K[np.ix_(free, free)], f)[-2]
-    lam = np.sqrt(GJ / EIw)
-    expected = T / GJ * (L - np.tanh(lam * L) / lam)
-    assert np.isclose(theta, expected, rtol=1e-4)
-    assert theta < 0.6 * T * L / GJ, "restrained warping nearly halves the twist over one span"
-
-
-def test_beam_with_warping_dof_has_six_rigid_modes():
-    K, M = timoshenko_beam(0.05, 210e9, 80e9, 7850, 8.7e-4, 5e-7, 6.6e-8, 2.5e-8, 0.45, 0.42, -0.015,
-                           warping_constant_m6=3.25e-11)
-    assert K.shape == (14, 14)
-    assert np.allclose(K, K.T, atol=1e-6 * np.abs(K).max())
-    ev = np.linalg.eigvalsh(K)
-    # absolute threshold: the twist-rate DOF's stiffness (G J L / 7.5 = 13 N m) is tiny beside E A / L
-    assert np.sum(np.abs(ev) < 1e-3) == 6
-    assert np.all(np.linalg.eigvalsh(M) > 0)
-
-
 def test_warping_constant_of_a_thin_i_section_matches_thin_walled_theory():
-    """Doubly symmetric I: I_w = t_f b^3 h^2 / 24 (h between flange mid-planes). The bottom
-    face of the lower flange warps as the flange's top surface would in thin-walled theory
-    (the flange's own twist adds y t/2): its warping height is t_f."""
+    """Doubly symmetric I: I_w = t_f b^3 h^2 / 24 (h between flange mid-planes)."""
     from solver_bridge.rail_section import section_properties
 
     b, tf, tw, H = 0.05, 0.004, 0.003, 0.06
@@ -143,4 +86,3 @@ def test_warping_constant_of_a_thin_i_section_matches_thin_walled_theory():
     iw_thin = tf * b**3 * h**2 / 24
     assert abs(p.warping_constant_m6 / iw_thin - 1) < 0.1
     assert abs(p.shear_centre_height_m - H / 2) < 5e-4
-    assert abs(p.foot_warping_height_m - tf) < 5e-4

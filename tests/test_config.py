@@ -32,6 +32,11 @@ def test_presets_and_config_bases():
     assert base_pub.track == pub.track and base_pub.wheel == pub.wheel and base_pub.condition.preload_n == 3000.0
     with pytest.raises(ConfigError, match="base"):
         config_from_toml('base = "measured"\n')
+    # the flexible-web candidate: the calibrated rig's layout and wheel modes, the rail on its web
+    fw = load_config("flexible-web")
+    assert fw.track.rail.flexible_web and not cfg.track.rail.flexible_web
+    assert fw.track.layout == cfg.track.layout and fw.wheel.flexible_modes == cfg.wheel.flexible_modes
+    assert config_from_toml('base = "flexible-web"\n').track == fw.track
 
 
 def test_published_preset_equals_the_study(reference):

@@ -146,7 +146,6 @@ def test_s7_properties() -> None:
     # Warping: head (25 x ~15 mm) and foot (50 x ~5 mm) as flanges ~50 mm apart give
     # I_w ~ h^2 I_head I_foot / (I_head + I_foot) ~ 3.7e-11 m^6.
     assert 2.5e-11 < p.warping_constant_m6 < 4.5e-11
-    assert 0.0 < p.foot_warping_height_m < p.shear_centre_height_m
 
 
 def test_s7_grid_refinement() -> None:
@@ -157,7 +156,6 @@ def test_s7_grid_refinement() -> None:
     assert fine.shear_coeff_vertical == pytest.approx(coarse.shear_coeff_vertical, rel=0.03)
     assert fine.shear_coeff_lateral == pytest.approx(coarse.shear_coeff_lateral, rel=0.03)
     assert fine.warping_constant_m6 == pytest.approx(coarse.warping_constant_m6, rel=0.03)
-    assert fine.foot_warping_height_m == pytest.approx(coarse.foot_warping_height_m, abs=3e-4)
 
 
 def test_invalid_input_is_rejected() -> None:

@@ -22,7 +22,8 @@ from twin.config import ConfigError, RigConfig, dump_config, load_config
 EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT = 0, 1, 2
 EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 130, 141  # 128 + SIGINT, 128 + SIGPIPE, as a shell reports them
 
-CONFIG_HELP = "rig TOML file, or a preset: calibrated (the default) or published (the study's rig)"
+CONFIG_HELP = ("rig TOML file, or a preset: calibrated (the default), published (the study's rig) or flexible-web "
+               "(the rail's web flexible, refitted)")
 
 
 class BadInput(Exception):

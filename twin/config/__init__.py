@@ -95,8 +95,10 @@ class RigConfig:
 # joint calibration (see the header of the file for the command and residuals);
 # ``published``: the study's Table 1 values and the documented estimates, nothing fitted.
 DEFAULT_PRESET = "calibrated"
-PRESETS: dict[str, str] = {"calibrated": "calibrated.toml", "published": ""}
-BASES = ("calibrated", "published")
+# ``flexible-web``: the rail as head and foot beams on a flexible web, refitted jointly
+# (a candidate: closer on the lateral peaks, about 4x the FRF time; see BENCHMARKS.md).
+PRESETS: dict[str, str] = {"calibrated": "calibrated.toml", "published": "", "flexible-web": "flexible_web.toml"}
+BASES = ("calibrated", "published", "flexible-web")
 
 
 def _preset_text(name: str) -> str:
