@@ -152,9 +152,7 @@ def test_the_wheel_modes_on_the_hub_pass_through_the_dynamometer(nominal_signals
     e_rigid = _errors_db(br["wheel1/dynamometer"].values[:, 1], ins_r.rate, rigid_signals["w1_contact_force"][:, 1])
     hub = _hub_mode_bands(wheel, 1)
     assert hub.sum() >= 1
-    # margin over the rigid wheel's reading (itself high there: the wheel-on-box resonance):
-    # 5.6-6 dB measured, depending on the track's lateral force spectrum in that band
-    assert np.all(e[hub & (np.arange(len(BANDS)) < 6)] > e_rigid[hub & (np.arange(len(BANDS)) < 6)] + 4.0), (e, e_rigid)
+    assert np.all(e[hub & (np.arange(len(BANDS)) < 6)] > e_rigid[hub & (np.arange(len(BANDS)) < 6)] + 6.0), (e, e_rigid)
     between = np.array([lo == 4000 for lo, _ in BANDS])
     assert np.all(e[between] < -10.0), e
 
