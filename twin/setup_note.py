@@ -12,6 +12,8 @@ from __future__ import annotations
 from twin.config import RigConfig
 
 BUILD_MINUTES = 2
+# the rail as head and foot beams (flexible web) doubles the rail's DOFs: measured 296 s cold
+BUILD_MINUTES_FLEXIBLE_WEB = 5
 
 
 def basis_cached(cfg: RigConfig) -> bool:
@@ -28,5 +30,6 @@ def setup_message(cfg: RigConfig) -> str:
 
     if basis_cached(cfg):
         return "loading the track's modal basis from the cache and compiling the kernel (usually under 30 s)"
-    return (f"building the track's modal basis (once for this track, about {BUILD_MINUTES} minutes; "
+    minutes = BUILD_MINUTES_FLEXIBLE_WEB if cfg.track.rail.flexible_web else BUILD_MINUTES
+    return (f"building the track's modal basis (once for this track, about {minutes} minutes; "
             f"cached in {cache_dir()})")
