@@ -25,3 +25,12 @@ def publish(lines: list[str], path: Path = BENCHMARKS) -> str:
     print(text)
     write_section(lines[0], text, path)
     return text
+
+
+def report(lines: list[str], write: bool = True, path: Path = BENCHMARKS) -> str:
+    """A bench's ``--no-write`` switch: print the section only, or :func:`publish` it."""
+    if not write:
+        text = "\n".join(lines)
+        print(text)
+        return text
+    return publish(lines, path)

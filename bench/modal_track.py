@@ -93,12 +93,9 @@ def main() -> None:
                      + ", ".join(pk) + " |")
         print(f"  {name} done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
     lines += ["", f"Wall time {time.perf_counter() - t0:.0f} s.", ""]
-    if args.no_write:
-        print("\n".join(lines))
-    else:
-        from benchmarks_md import publish
+    from benchmarks_md import report
 
-        publish(lines)
+    report(lines, write=not args.no_write)
 
 
 if __name__ == "__main__":

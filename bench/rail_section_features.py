@@ -87,12 +87,9 @@ def main() -> None:
         lines.append(f"| {label} | " + " | ".join(cells) + " | " + " | ".join(means)
                      + f" | {100 * np.mean(allv):.2f} %, {100 * np.max(allv):.1f} % | {time.perf_counter() - t0:.0f} s |")
     lines.append("")
-    if args.no_write:
-        print("\n".join(lines))
-    else:
-        from benchmarks_md import publish
+    from benchmarks_md import report
 
-        publish(lines)
+    report(lines, write=not args.no_write)
 
 
 if __name__ == "__main__":

@@ -119,6 +119,7 @@ grid changes J, the shear centre and the shear coefficients by less than 0.5 %.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Callable
@@ -639,8 +640,8 @@ class SplitSection:
     """The S7 section as two beams joined by the web's middle (``flexible_web``).
 
     ``upper`` (head and the upper half of the web) and ``lower`` (foot and the lower
-    half) are each a section of their own; their heights (centroid, shear centre,
-    ``foot_warping_height_m``) are re-based to the whole rail's foot bottom. The web
+    half) are each a section of their own; their heights (centroid, shear centre) are
+    re-based to the whole rail's foot bottom. The web
     between ``web_bottom_m`` and ``web_top_m`` (above the foot bottom) is a plate of
     ``web_thickness_m`` whose bending lets the head roll and sway on the foot.
     """
@@ -654,8 +655,6 @@ class SplitSection:
 
 
 def _rebased(p: SectionProperties, dz: float) -> SectionProperties:
-    import dataclasses
-
     return dataclasses.replace(
         p, centroid_height_m=p.centroid_height_m + dz, shear_centre_height_m=p.shear_centre_height_m + dz,
     )

@@ -178,7 +178,7 @@ def build_ring_mesh(params: TrackParameters) -> RingMesh:
     # a joint's spring acts at the whole rail's centroid from the head beam's end nodes (the
     # fishplates grip the web; the foot beams' ends meet free, tied to the head's in the
     # vertical plane at the cut)
-    all_joints = np.asarray(joints, dtype=np.int64).reshape(-1, 2)
+    joint_pairs = np.asarray(joints, dtype=np.int64).reshape(-1, 2)
 
     # sleepers: radial bars, rail seat at rail_seat_offset_m from the sleeper middle
     n_el_s = msh.sleeper_elements
@@ -227,7 +227,7 @@ def build_ring_mesh(params: TrackParameters) -> RingMesh:
         seat_node_at_sleeper=seat_nodes,
         sleeper_nodes=sleeper_nodes,
         sleeper_node_weights=w,
-        joints=all_joints,
+        joints=joint_pairs,
         joint_arc_m=joint_arc,
         clipped=clipped,
         circumference_m=C,

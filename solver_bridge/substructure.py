@@ -2,7 +2,7 @@
 
 Each sleeper with its pads touches the rail only through its fastening at one rail
 node, so the dynamic stiffness of the whole ring reduces, frequency by frequency and
-without approximation, to the rail DOFs plus a 7x7 block per rail seat:
+without approximation, to the rail DOFs plus a 6x6 block per rail seat:
 
     Z_rail(w) = Z_RR(w) - sum_j Z_Rj(w) Z_jj(w)^-1 Z_jR(w)
 

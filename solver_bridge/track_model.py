@@ -81,11 +81,6 @@ def _to_nodes(R_elem: NDArray[np.float64], F_a: NDArray[np.float64], F_b: NDArra
     return T
 
 
-def point_map(offset_m: NDArray[np.float64]) -> NDArray[np.float64]:
-    """3x6 map from a node's DOFs to the displacement of a point rigidly offset from it."""
-    return rigid_offset(np.asarray(offset_m, float))
-
-
 @dataclass
 class TrackModel:
     """The assembled ring track: mesh, parameters and sparse matrices by component.
@@ -146,7 +141,7 @@ class TrackModel:
         along ``direction`` (both in the node frame). Also the load vector of a unit force
         there (reciprocity)."""
         b = np.zeros(self.ndof)
-        b[node_dofs(node)] = np.asarray(direction, float) @ point_map(offset_m)
+        b[node_dofs(node)] = np.asarray(direction, float) @ rigid_offset(np.asarray(offset_m, float))
         return b
 
     def rail_dofs(self, component: int) -> NDArray[np.int64]:
@@ -316,9 +311,9 @@ def _add_web(K: _Triplets, params: TrackParameters, mesh: RingMesh) -> None:
     tie = tie[[0, 2]]
     # plate-strip DOFs (v_bottom, s_bottom, v_top, s_top), s = dv/dz = -theta_x
     P = np.zeros((4, 2 * DOF_PER_NODE))
-    P[0, DOF_PER_NODE:] = point_map(np.array([0.0, 0.0, split.web_bottom_m - z_l]))[1]
+    P[0, DOF_PER_NODE:] = rigid_offset(np.array([0.0, 0.0, split.web_bottom_m - z_l]))[1]
     P[1, DOF_PER_NODE + 3] = -1.0
-    P[2, :DOF_PER_NODE] = point_map(np.array([0.0, 0.0, split.web_top_m - z_u]))[1]
+    P[2, :DOF_PER_NODE] = rigid_offset(np.array([0.0, 0.0, split.web_top_m - z_u]))[1]
     P[3, 3] = -1.0
     unit = np.array([[12.0, 6 * h, -12.0, 6 * h], [6 * h, 4 * h * h, -6 * h, 2 * h * h],
                      [-12.0, -6 * h, 12.0, -6 * h], [6 * h, 2 * h * h, -6 * h, 4 * h * h]]) / h**3
