@@ -7,6 +7,10 @@ span before and after the sleeper to the head over it (the rail sensor's view of
 in its pass-by window). Per 1/3-octave band from 100 Hz to 6.3 kHz: the band level of
 |H| (energy mean over 24 points per band) of the modal model minus the direct solve;
 and every direct-solve peak of at least 3 dB prominence, with the modal model's nearest.
+Two modal models: the kept modes with the diagonal of the damping matrix (what the
+rolling kernel integrates today) and their damped modes with the whole damping matrix
+plus the residual flexibility of the modes above the basis's top
+(:mod:`solver_bridge.damped_modes`).
 
 Run: ``.venv/bin/python bench/modal_track.py [--config NAME|FILE]`` (writes its section
 into BENCHMARKS.md). Builds the configuration's modal basis if it is not cached.
@@ -42,6 +46,7 @@ def main() -> None:
     ap.add_argument("--config", default=None)
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
+    from solver_bridge.damped_modes import damped_modes, damped_point_receptance
     from solver_bridge.frf import point_receptance
     from solver_bridge.track_modal import modal_receptance, modal_track, node_point_shape
     from solver_bridge.track_model import assemble
@@ -52,6 +57,8 @@ def main() -> None:
     model = assemble(cfg.track)
     print("modal basis (cached, or about 2 minutes to build) ...", file=sys.stderr, flush=True)
     tr = modal_track(model, cfg.simulation.modal_fmax_hz, cfg.simulation.rail_share_min)
+    print("damped modes of the kept modes ...", file=sys.stderr, flush=True)
+    dm = damped_modes(tr)
     lo, hi = CENTRES[0] * 2 ** (-1 / 6), CENTRES[-1] * 2 ** (1 / 6)
     f = np.geomspace(lo, hi, 24 * CENTRES.size)
     sl = cfg.track.layout.sensor_sleeper
@@ -64,13 +71,16 @@ def main() -> None:
              ("z sensor <- half span before", node - half, node, "head", 2),
              ("z sensor <- half span after", node + half, node, "head", 2),
              ("y sensor <- half span after", node + half, node, "gauge", 1)]
-    lines = [f"## Rolling track against the direct solve ({args.config or 'default: published'})", "",
+    lines = [f"## Rolling track against the direct solve ({args.config or 'default: calibrated'})", "",
              f"`.venv/bin/python bench/modal_track.py{' --config ' + args.config if args.config else ''}`: "
-             f"{tr.n_modes} modes to {cfg.simulation.modal_fmax_hz:.0f} Hz with diagonal modal damping, against the "
-             "direct solve (dampers as they are); modal minus direct per 1/3-octave band, dB; direct-solve peaks of "
-             ">= 3 dB prominence and the modal model's nearest peak.", "",
-             "| receptance | " + " | ".join(str(c) for c in NOMINAL) + " | worst | peaks (direct -> modal) |",
-             "|---|" + "---|" * (len(NOMINAL) + 2)]
+             f"{tr.n_modes} kept modes to {cfg.simulation.modal_fmax_hz:.0f} Hz ({dm.poles.size} damped poles, "
+             f"{int(np.sum(~dm.conjugated))} of them real), against the direct solve (dampers as they are); modal "
+             "minus direct per 1/3-octave band, dB; direct-solve peaks of >= 3 dB prominence and the modal model's "
+             "nearest peak (MISS: none within 2 %). 'diagonal': the kept modes with the diagonal of the damping matrix, "
+             "what the rolling kernel integrates today; 'damped + residual': their damped modes with the whole damping "
+             "matrix, plus the static flexibility of the modes above the basis's top.", "",
+             "| receptance | model | " + " | ".join(str(c) for c in NOMINAL) + " | worst | peaks (direct -> modal) |",
+             "|---|---|" + "---|" * (len(NOMINAL) + 2)]
     for name, a, b, where, d in cases:
         e = np.zeros(3)
         e[d] = 1.0
@@ -79,18 +89,20 @@ def main() -> None:
         direct = point_receptance(model, va, vb, f)
         sa = node_point_shape(tr, a, pts[where])[d]
         sb = node_point_shape(tr, b, pts[where])[d]
-        modal = modal_receptance(tr, sa, sb, f)
-        diff = band_db(f, modal) - band_db(f, direct)
-        dd, dm = 20 * np.log10(np.abs(direct)), 20 * np.log10(np.abs(modal))
-        ip, pr = find_peaks(dd, prominence=3.0)
-        im, _ = find_peaks(dm, prominence=1.0)
-        pk = []
-        for i in ip:
-            j = im[np.argmin(np.abs(f[im] / f[i] - 1))] if im.size else None
-            pk.append(f"{f[i]:.0f}->{f[j]:.0f}" + ("" if j is not None and abs(f[j] / f[i] - 1) <= 0.02 else " (MISS)")
-                      if j is not None else f"{f[i]:.0f}->none (MISS)")
-        lines.append(f"| {name} | " + " | ".join(f"{x:+.1f}" for x in diff) + f" | {np.max(np.abs(diff)):.1f} | "
-                     + ", ".join(pk) + " |")
+        models = {"diagonal": modal_receptance(tr, sa, sb, f),
+                  "damped + residual": damped_point_receptance(tr, dm, a, pts[where], e, b, pts[where], e, f)}
+        for label, modal in models.items():
+            diff = band_db(f, modal) - band_db(f, direct)
+            ld, lm = 20 * np.log10(np.abs(direct)), 20 * np.log10(np.abs(modal))
+            ip, _ = find_peaks(ld, prominence=3.0)
+            im, _ = find_peaks(lm, prominence=1.0)
+            pk = []
+            for i in ip:
+                j = im[np.argmin(np.abs(f[im] / f[i] - 1))] if im.size else None
+                pk.append(f"{f[i]:.0f}->{f[j]:.0f}" + ("" if abs(f[j] / f[i] - 1) <= 0.02 else " (MISS)")
+                          if j is not None else f"{f[i]:.0f}->none (MISS)")
+            lines.append(f"| {name} | {label} | " + " | ".join(f"{x:+.1f}" for x in diff)
+                         + f" | {np.max(np.abs(diff)):.1f} | " + ", ".join(pk) + " |")
         print(f"  {name} done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
     lines += ["", f"Wall time {time.perf_counter() - t0:.0f} s.", ""]
     from benchmarks_md import report

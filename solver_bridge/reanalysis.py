@@ -63,7 +63,8 @@ def reanalyse(track: ModalTrack, dk_modal: NDArray[np.float64] | None = None,
     rs = track.rail_shapes
     rail = np.ascontiguousarray((rs.reshape(-1, n) @ V).reshape(rs.shape))
     res = None if track.resilient_shapes is None else np.ascontiguousarray(track.resilient_shapes @ V)
-    return dataclasses.replace(track, omega=omega, zeta=zeta, rail_shapes=rail, resilient_shapes=res)
+    return dataclasses.replace(track, omega=omega, zeta=zeta, rail_shapes=rail, resilient_shapes=res,
+                               damping_matrix=None)
 
 
 def frequency_scaled(part_modal: NDArray[np.float64], scale: NDArray[np.float64]) -> NDArray[np.float64]:

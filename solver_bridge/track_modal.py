@@ -10,9 +10,10 @@ rows, and interpolates them to any arc position with the beam's own shape functi
 Damping: each mode gets the diagonal of the modal damping matrix (discrete dampers of
 fastenings, pads and joints) plus the steel loss factor as an equivalent viscous
 damper at the mode's frequency. The off-diagonal (non-proportional) coupling is
-dropped; :func:`modal_receptance` against the direct solve
-(:func:`solver_bridge.frf.point_receptance`) shows what that costs (see tests and
-BENCHMARKS.md).
+dropped in :func:`modal_receptance`; the basis also keeps the whole modal damping
+matrix and the residual static flexibility of the modes above ``modal_fmax_hz`` at the
+rail, from which :mod:`solver_bridge.damped_modes` gives the damped (complex) modes and
+a receptance within about 1 dB of the direct solve (bench/modal_track.py).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
 from solver_bridge.beam import rigid_offset
@@ -30,7 +32,8 @@ from solver_bridge.modes import MODEL_VERSION, cache_dir, config_hash, craig_bam
 from solver_bridge.track_model import DOF_PER_NODE, TrackModel
 from solver_bridge.track_parameters import TrackParameters
 
-_BASIS_VERSION = "modal-basis-2"  # 2: rows at the resilient DOFs for reanalysis
+_BASIS_VERSION = "modal-basis-3"  # 2: rows at the resilient DOFs for reanalysis; 3: damping matrix, residual
+RESIDUAL_BAND = 10  # head nodes either side whose residual flexibility is kept (a span and more)
 
 
 @dataclass(frozen=True)
@@ -53,6 +56,15 @@ class ModalTrack:
     # change of those parts can be re-analysed in modal space (solver_bridge.reanalysis)
     resilient_dofs: NDArray[np.int64] | None = None
     resilient_shapes: NDArray[np.float64] | None = None  # (len(resilient_dofs), n_modes)
+    # the whole modal damping matrix (n_modes, n_modes), N s/m per unit modal mass: the
+    # dampers' phi^T C phi plus the steel's loss as a viscous damper at each mode's own
+    # frequency on the diagonal (its diagonal is 2 zeta omega). None for a track changed
+    # after the basis was built (reanalysis, a gap effect's damping scale).
+    damping_matrix: NDArray[np.float64] | None = None
+    # static flexibility (m/N, rad/N m) of every mode above modal_fmax at the head nodes:
+    # residual[p, RESIDUAL_BAND + j] is the 6x6 block between the p-th head node in arc
+    # order (elem_nodes[p, 0]) and the one j places on, |j| <= RESIDUAL_BAND
+    residual: NDArray[np.float64] | None = None
 
     @property
     def n_modes(self) -> int:
@@ -126,23 +138,27 @@ def modal_track(model: TrackModel, fmax_hz: float, rail_share_min: float, use_ca
         try:
             with np.load(path) as z:
                 return ModalTrack(z["omega"], z["zeta"], z["rail_shapes"], arc, elems, start, length, head, C,
-                                  int(z["n_total"]), z["res_dofs"], z["res_shapes"])
+                                  int(z["n_total"]), z["res_dofs"], z["res_shapes"], z["damping"], z["residual"])
         except (OSError, KeyError, ValueError):
             pass
     lam, phi = craig_bampton_modes(model, fmax_hz, low_memory=True)
     omega = np.sqrt(np.maximum(lam, 0.0))
     n_total = omega.size
+    n_rail = mesh.n_rail_nodes
+    ok = omega > 1.0
+    residual = residual_flexibility(model, phi[: DOF_PER_NODE * n_rail, ok], omega[ok], elems[:, 0])
     # kinetic share of the rail and diagonal modal damping
     m_rail = np.einsum("ij,ij->j", phi, model.M["rail"] @ phi)
     m_all = np.einsum("ij,ij->j", phi, model.mass() @ phi)
     keep = (m_rail / m_all >= rail_share_min) & (omega > 1.0)
     phi = phi[:, keep]
     omega = omega[keep]
-    c_diag = np.einsum("ij,ij->j", phi, model.damping() @ phi)
+    damping = phi.T @ (model.damping() @ phi)
     k_steel = np.einsum("ij,ij->j", phi, model.steel_stiffness() @ phi)
     eta = model.params.material.loss_factor
-    zeta = (c_diag + eta * k_steel / omega) / (2.0 * omega)
-    n_rail = mesh.n_rail_nodes
+    damping[np.diag_indices_from(damping)] += eta * k_steel / omega
+    damping = 0.5 * (damping + damping.T)
+    zeta = np.diag(damping) / (2.0 * omega)
     # the head's nodes (the first n_rail; with a flexible web the foot beam's follow)
     rail_shapes = np.ascontiguousarray(phi[: DOF_PER_NODE * n_rail].reshape(n_rail, DOF_PER_NODE, -1))
     res_dofs = resilient_dofs(model)
@@ -152,11 +168,46 @@ def modal_track(model: TrackModel, fmax_hz: float, rail_share_min: float, use_ca
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_name(path.stem + ".tmp.npz")
             np.savez(tmp, omega=omega, zeta=zeta, rail_shapes=rail_shapes, n_total=n_total, res_dofs=res_dofs,
-                     res_shapes=res_shapes)
+                     res_shapes=res_shapes, damping=damping, residual=residual)
             tmp.replace(path)
         except OSError:
             pass
-    return ModalTrack(omega, zeta, rail_shapes, arc, elems, start, length, head, C, n_total, res_dofs, res_shapes)
+    return ModalTrack(omega, zeta, rail_shapes, arc, elems, start, length, head, C, n_total, res_dofs, res_shapes,
+                      damping, residual)
+
+
+def residual_flexibility(model: TrackModel, rail_rows: NDArray[np.float64], omega: NDArray[np.float64],
+                         order: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Static flexibility of the modes a basis leaves out above its top frequency, between
+    head nodes near each other: ``K^-1 - sum phi phi^T / omega^2`` over every mode below it
+    (``rail_rows``: their head-node rows, (6 n_rail, n)), as blocks
+    (n_rail, 2 RESIDUAL_BAND + 1, 6, 6) along ``order`` (the head nodes in arc order).
+
+    Above a few kHz the left-out modes are what makes the rail head stiffer than the kept
+    modes alone say (the point receptance 6 dB high at 6.3 kHz without it); they respond
+    quasi-statically below modal_fmax, so a static correction is what they add there."""
+    lu = spla.splu(model.stiffness().tocsc())
+    n = order.size
+    band = RESIDUAL_BAND
+    out = np.zeros((n, 2 * band + 1, DOF_PER_NODE, DOF_PER_NODE))
+    pos = np.empty(int(order.max()) + 1, dtype=np.int64)
+    pos[order] = np.arange(n)
+    chunk = 64
+    for c0 in range(0, n, chunk):
+        nodes = order[c0:c0 + chunk]
+        rhs = np.zeros((model.ndof, DOF_PER_NODE * nodes.size))
+        for i, a in enumerate(nodes):
+            rhs[DOF_PER_NODE * a + np.arange(DOF_PER_NODE), DOF_PER_NODE * i + np.arange(DOF_PER_NODE)] = 1.0
+        X = lu.solve(rhs)
+        for i, a in enumerate(nodes):
+            p = pos[a]
+            for j in range(-band, band + 1):
+                b = order[(p + j) % n]
+                out[p, band + j] = X[DOF_PER_NODE * b + np.arange(DOF_PER_NODE)][:, DOF_PER_NODE * i:DOF_PER_NODE * i + 6].T
+    rows = rail_rows.reshape(-1, DOF_PER_NODE, rail_rows.shape[1])[order] / omega  # (n, 6, modes) in arc order
+    for j in range(-band, band + 1):
+        out[:, band + j] -= np.einsum("aim,ajm->aij", rows, np.roll(rows, -j, axis=0))
+    return out
 
 
 def resilient_dofs(model: TrackModel) -> NDArray[np.int64]:

@@ -61,7 +61,7 @@ def changed_track(cfg: RigConfig, ch: TwinChange):  # noqa: ANN201
         dc += modal_part(tr, sum(m2.C[p] for p in parts) - sum(model.C[p] for p in parts))
     out = reanalyse(tr, dk, dc) if (ch.track_increments or ch.unclipped) else tr
     if ch.zeta_scale is not None:
-        out = dataclasses.replace(out, zeta=out.zeta * ch.zeta_scale(out.omega))
+        out = dataclasses.replace(out, zeta=out.zeta * ch.zeta_scale(out.omega), damping_matrix=None)
     return out
 
 

@@ -1,0 +1,106 @@
+"""Damped (complex) modes of the reduced track: the non-proportional damping kept.
+
+The pads, fastenings and joints damp the track at discrete points, so the modal damping
+matrix is far from diagonal: between 300 Hz and 3 kHz the kept modes have damping
+ratios near 0.1 and lie a few Hz apart, and the diagonal alone (what
+:func:`solver_bridge.track_modal.modal_receptance` uses) puts the point receptance at the
+rail head up to 6 dB off the direct solve. Here the kept modes' state-space system
+
+    d/dt [q, q'] = [[0, I], [-diag(omega^2), -D]] [q, q'] + [0, Phi^T F]
+
+(``D`` the basis's whole damping matrix) is diagonalised once: poles ``lambda_k`` and
+residue-normalised shapes ``psi_k`` with
+
+    H(s) = sum_k psi_k psi_k^T / (s - lambda_k)   over every pole (conjugates included),
+
+which is exact for the kept modes. Together with the residual static flexibility of the
+modes above ``modal_fmax_hz`` (stored with the basis) this is the track the rolling model
+is to carry; :func:`damped_point_receptance` evaluates it at rail points for the check
+against the direct solve (bench/modal_track.py, tests/test_track_physics.py).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import NDArray
+
+from solver_bridge.beam import rigid_offset
+from solver_bridge.track_modal import RESIDUAL_BAND, ModalTrack
+
+
+@dataclass(frozen=True)
+class DampedModes:
+    """Poles (rad/s; one of each complex-conjugate pair, Im > 0, and every real pole of
+    an overdamped motion) and their residue-normalised modal-coordinate vectors
+    ``vectors[:, k]`` (n_modes,): the track's rail shapes of pole k are
+    ``track.rail_shapes @ vectors[:, k]``."""
+
+    poles: NDArray[np.complex128]
+    vectors: NDArray[np.complex128]
+
+    @property
+    def conjugated(self) -> NDArray[np.bool_]:
+        """Poles that stand for a pair (their conjugate is not listed)."""
+        return self.poles.imag > 0.0
+
+
+def damped_modes(track: ModalTrack) -> DampedModes:
+    """The kept modes' damped modes from the basis's damping matrix (the diagonal, i.e.
+    2 zeta omega, where the track carries none)."""
+    n = track.n_modes
+    D = track.damping_matrix if track.damping_matrix is not None else np.diag(2.0 * track.zeta * track.omega)
+    A = np.zeros((2 * n, 2 * n))
+    A[:n, n:] = np.eye(n)
+    A[n:, :n] = -np.diag(track.omega**2)
+    A[n:, n:] = -D
+    lam, V = sla.eig(A, check_finite=False)
+    keep = lam.imag >= 0.0  # real poles have exactly zero imaginary part (real input matrix)
+    lam, psi = lam[keep], V[:n, keep]
+    # for symmetric M = I, D, K: the residue of pole k is psi psi^T / (psi^T (2 lambda I + D) psi)
+    a = np.einsum("ik,ik->k", psi, 2.0 * lam[None, :] * psi + D @ psi)
+    return DampedModes(lam, psi / np.sqrt(a)[None, :])
+
+
+def damped_receptance(dm: DampedModes, shape_a: NDArray[np.float64], shape_b: NDArray[np.float64],
+                      f_hz: NDArray[np.float64]) -> NDArray[np.complex128]:
+    """Receptance (m/N) between two real modal shape rows (n_modes,) of the kept modes,
+    their damping coupled."""
+    pa = shape_a @ dm.vectors
+    pb = shape_b @ dm.vectors
+    s = 2j * np.pi * np.asarray(f_hz, float)[:, None]
+    r = pa * pb
+    pair = dm.conjugated
+    return np.sum(r / (s - dm.poles) + np.where(pair, np.conj(r), 0.0) / (s - np.conj(dm.poles)), axis=1)
+
+
+def residual_receptance(track: ModalTrack, node_a: int, offset_a: NDArray[np.float64], dir_a: NDArray[np.float64],
+                        node_b: int, offset_b: NDArray[np.float64], dir_b: NDArray[np.float64]) -> float:
+    """Static flexibility (m/N) of the modes above the basis's top between two points
+    rigidly offset from head nodes at most RESIDUAL_BAND nodes apart (0 further apart,
+    where it is negligible)."""
+    if track.residual is None:
+        return 0.0
+    order = track.elem_nodes[:, 0]
+    pa = int(np.flatnonzero(order == node_a)[0])
+    pb = int(np.flatnonzero(order == node_b)[0])
+    n = order.size
+    j = (pb - pa + n // 2) % n - n // 2
+    if abs(j) > RESIDUAL_BAND:
+        return 0.0
+    ta = np.asarray(dir_a, float) @ rigid_offset(np.asarray(offset_a, float))
+    tb = np.asarray(dir_b, float) @ rigid_offset(np.asarray(offset_b, float))
+    return float(ta @ track.residual[pa, RESIDUAL_BAND + j] @ tb)
+
+
+def damped_point_receptance(track: ModalTrack, dm: DampedModes, node_a: int, offset_a: NDArray[np.float64],
+                            dir_a: NDArray[np.float64], node_b: int, offset_b: NDArray[np.float64],
+                            dir_b: NDArray[np.float64], f_hz: NDArray[np.float64]) -> NDArray[np.complex128]:
+    """Receptance (m/N) between two rail points (rigid offsets from head nodes, unit
+    directions): the damped kept modes plus the left-out modes' static flexibility."""
+    sa = np.asarray(dir_a, float) @ (rigid_offset(np.asarray(offset_a, float)) @ track.rail_shapes[node_a])
+    sb = np.asarray(dir_b, float) @ (rigid_offset(np.asarray(offset_b, float)) @ track.rail_shapes[node_b])
+    return damped_receptance(dm, sa, sb, f_hz) + residual_receptance(track, node_a, offset_a, dir_a, node_b, offset_b,
+                                                                      dir_b)
