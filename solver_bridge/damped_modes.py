@@ -16,7 +16,7 @@ residue-normalised shapes ``psi_k`` with
 which is exact for the kept modes. Together with the residual static flexibility of the
 modes above ``modal_fmax_hz`` (stored with the basis) this is the track the rolling model
 is to carry; :func:`damped_point_receptance` evaluates it at rail points for the check
-against the direct solve (bench/modal_track.py, tests/test_track_physics.py).
+against the direct solve (bench/modal_track.py, tests/test_damped_modes.py).
 """
 
 from __future__ import annotations
@@ -104,3 +104,63 @@ def damped_point_receptance(track: ModalTrack, dm: DampedModes, node_a: int, off
     sb = np.asarray(dir_b, float) @ (rigid_offset(np.asarray(offset_b, float)) @ track.rail_shapes[node_b])
     return damped_receptance(dm, sa, sb, f_hz) + residual_receptance(track, node_a, offset_a, dir_a, node_b, offset_b,
                                                                       dir_b)
+
+
+@dataclass(frozen=True)
+class RealForm:
+    """The damped modes as real first-order blocks, the form a time-stepping kernel
+    carries with real shape columns.
+
+    A complex pair lambda = sigma + i omega with vector psi = p + i r becomes two
+    columns P = sqrt2 p, R = sqrt2 r and states X = sqrt2 Re z, Y = -sqrt2 Im z:
+
+        X' = sigma X + omega Y + P.f,   Y' = -omega X + sigma Y - R.f,   q = P X + R Y
+
+    (f the modal force vector, q the kept modes' coordinates). A real pole is one column
+    with X' = lambda X + sign P.f, q = P X (sign -1 where its residue is negative).
+    ``columns[:, j]`` are modal-coordinate vectors (rail shapes: ``rail_shapes @ columns``);
+    ``pair_start`` the first column of each pair (its R is the next column); ``real_cols``
+    the single columns with their ``real_pole`` and ``real_sign``."""
+
+    columns: NDArray[np.float64]
+    pair_start: NDArray[np.int64]
+    sigma: NDArray[np.float64]
+    omega_d: NDArray[np.float64]
+    real_cols: NDArray[np.int64]
+    real_pole: NDArray[np.float64]
+    real_sign: NDArray[np.float64]
+
+    def receptance(self, shape_a: NDArray[np.float64], shape_b: NDArray[np.float64],
+                   f_hz: NDArray[np.float64]) -> NDArray[np.complex128]:
+        """Receptance (m/N) between two real modal shape rows through the real blocks."""
+        a = shape_a @ self.columns
+        b = shape_b @ self.columns
+        s = 2j * np.pi * np.asarray(f_hz, float)[:, None]
+        i, j = self.pair_start, self.pair_start + 1
+        sg, om = self.sigma, self.omega_d
+        # [X, Y] = (sI - A)^-1 [b_P, -b_R], A = [[sg, om], [-om, sg]]
+        det = (s - sg) ** 2 + om**2
+        x = ((s - sg) * b[i] - om * b[j]) / det
+        y = (-om * b[i] - (s - sg) * b[j]) / det
+        h = np.sum(a[i] * x + a[j] * y, axis=1)
+        k = self.real_cols
+        return h + np.sum(self.real_sign * a[k] * b[k] / (s - self.real_pole), axis=1)
+
+
+def real_form(dm: DampedModes) -> RealForm:
+    """The real first-order blocks of the damped modes (:class:`RealForm`)."""
+    pair = dm.conjugated
+    vp = dm.vectors[:, pair]
+    n_pairs = vp.shape[1]
+    vr = dm.vectors[:, ~pair]
+    # a real pole's vector is real or purely imaginary (its residue's sign)
+    re_part = np.abs(vr.real).sum(axis=0) >= np.abs(vr.imag).sum(axis=0)
+    rho = np.where(re_part[None, :], vr.real, vr.imag)
+    cols = np.empty((dm.vectors.shape[0], 2 * n_pairs + rho.shape[1]))
+    cols[:, 0:2 * n_pairs:2] = np.sqrt(2.0) * vp.real
+    cols[:, 1:2 * n_pairs:2] = np.sqrt(2.0) * vp.imag
+    cols[:, 2 * n_pairs:] = rho
+    lam = dm.poles[pair]
+    return RealForm(cols, np.arange(0, 2 * n_pairs, 2), lam.real.copy(), lam.imag.copy(),
+                    np.arange(2 * n_pairs, cols.shape[1]), dm.poles[~pair].real.copy(),
+                    np.where(re_part, 1.0, -1.0))

@@ -89,3 +89,19 @@ def test_damped_track_with_residual_matches_the_direct_solve_at_the_rail_head():
             assert ip.size >= 3
             for i in ip:
                 assert np.min(np.abs(f[im] / f[i] - 1)) <= 0.02, (where, f[i])
+
+
+def test_real_blocks_carry_the_damped_modes_exactly():
+    """The real first-order form a kernel steps (two real shape columns per complex pair,
+    one per real pole) has the damped modes' receptance."""
+    from solver_bridge.damped_modes import real_form
+
+    omega = 2 * np.pi * np.array([1000.0, 1030.0, 300.0])
+    D = np.array([[800.0, 700.0, 50.0], [700.0, 900.0, 0.0], [50.0, 0.0, 6000.0]])
+    dm = damped_modes(_toy_track(D, omega))
+    rf = real_form(dm)
+    assert rf.columns.shape[1] == 2 * int(np.sum(dm.conjugated)) + int(np.sum(~dm.conjugated))
+    f = np.geomspace(100.0, 5000.0, 200)
+    rng = np.random.default_rng(5)
+    a, b = rng.normal(size=3), rng.normal(size=3)
+    assert np.max(np.abs(rf.receptance(a, b, f) / damped_receptance(dm, a, b, f) - 1)) < 1e-9
