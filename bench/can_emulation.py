@@ -25,7 +25,7 @@ VTRACK = [sys.executable, "-m", "twin.cli"]
 
 
 def main() -> None:
-    from recordings.simulated import record_simulation
+    from twin.simulated_recording import record_simulation
     from sensors.can_emulator import run_emulation
     from twin.config import load_config
 

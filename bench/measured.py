@@ -43,7 +43,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=60.0)
     args = ap.parse_args()
     from recordings.mcap_file import Recording
-    from recordings.simulated import record_simulation
+    from twin.simulated_recording import record_simulation
     from twin.config import load_config
 
     d = Path(tempfile.mkdtemp(prefix="vtrack-bench-"))

@@ -75,7 +75,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--runs", type=int, default=6, help="replays per setting, alternated")
     args = ap.parse_args()
-    from recordings.simulated import record_simulation
+    from twin.simulated_recording import record_simulation
     from twin.config import load_config
     from twin.latency_qos import LatencyQos
 

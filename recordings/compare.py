@@ -18,6 +18,7 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -66,26 +67,31 @@ class Series:
     units: tuple[str, ...]
 
 
-def _unwrapped_position(rec: Recording) -> tuple[NDArray, NDArray] | None:
+SpansOf = Callable[[str], NDArray[np.float64]]
+"""The sleeper spans (m, ring order) of the rig a recording's configuration TOML
+describes - the twin's configuration layer knows how to read one
+(:func:`twin.config.spans_from_toml`); this room only receives the function."""
+
+
+def _unwrapped_position(rec: Recording, spans_of: SpansOf | None) -> tuple[NDArray, NDArray] | None:
     if "wheel1/position" not in rec.instruments:
         return None
     t, v, _ = rec.read("wheel1/position")
     info = rec.instruments["wheel1/position"]
     circ = None
     cfg = rec.metadata.get("vtrack.rig", {}).get("config_toml")
-    if cfg:
-        from twin.config import config_from_toml
-
-        circ = float(np.sum(config_from_toml(cfg).track.layout.spans_m()))
+    if cfg and spans_of is not None:
+        circ = float(np.sum(spans_of(cfg)))
     circ = circ or 4 * math.pi
     i_arc = info.channels.index("arc") if "arc" in info.channels else 0
     i_lap = info.channels.index("lap") if "lap" in info.channels else 2
     return t, v[:, i_arc] + v[:, i_lap] * circ
 
 
-def alignment(a: Recording, b: Recording) -> tuple[float, str]:
-    """Time shift to add to B's times so that B lines up with A, and how it was found."""
-    pa, pb = _unwrapped_position(a), _unwrapped_position(b)
+def alignment(a: Recording, b: Recording, spans_of: SpansOf | None = None) -> tuple[float, str]:
+    """Time shift to add to B's times so that B lines up with A, and how it was found
+    (``spans_of``: the rig's ring from a recording's configuration, for the lap length)."""
+    pa, pb = _unwrapped_position(a, spans_of), _unwrapped_position(b, spans_of)
     if pa is None or pb is None:
         return 0.0, "time"
     ta, sa = pa
@@ -124,11 +130,11 @@ def band_table(fa: NDArray, pa: NDArray, ka: int, pb: NDArray, kb: int) -> list[
 
 
 def compare(path_a: str | Path, path_b: str | Path, out_dir: str | Path, window: str = "full",
-            plots: bool = True) -> dict[str, Any]:
+            plots: bool = True, spans_of: SpansOf | None = None) -> dict[str, Any]:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     a, b = Recording(path_a), Recording(path_b)
-    shift, how = alignment(a, b)
+    shift, how = alignment(a, b, spans_of)
     common = sorted(set(a.instruments) & set(b.instruments))
     common = [c for c in common if not c.endswith("/position")]
     summary: dict[str, Any] = {"a": str(path_a), "b": str(path_b), "alignment": how, "shift_b_s": shift,
@@ -152,7 +158,7 @@ def compare(path_a: str | Path, path_b: str | Path, out_dir: str | Path, window:
         xa, xb, tt = va[ma][:n], vb[mb][:n], ta[ma][:n]
         pass_note = None
         if window == "pass-by" and inst.startswith("track/"):
-            xa, xb, tt, pass_note = _passby(a, inst, tt, xa, xb)
+            xa, xb, tt, pass_note = _passby(a, inst, tt, xa, xb, spans_of)
             n = xa.shape[0]
         chans = a.instruments[inst].channels
         units = a.instruments[inst].units
@@ -182,7 +188,7 @@ def compare(path_a: str | Path, path_b: str | Path, out_dir: str | Path, window:
     return summary
 
 
-def _passby(rec: Recording, inst: str, t: NDArray, xa: NDArray, xb: NDArray):  # noqa: ANN202
+def _passby(rec: Recording, inst: str, t: NDArray, xa: NDArray, xb: NDArray, spans_of: SpansOf | None):  # noqa: ANN202
     """The samples of A and B (and their times) inside the pass-by windows of A's wheels
     over the sensor sleeper, with a note on what was used."""
     from sensors.instruments import passby_windows
@@ -190,10 +196,9 @@ def _passby(rec: Recording, inst: str, t: NDArray, xa: NDArray, xb: NDArray):  #
     cfg = rec.metadata.get("vtrack.rig", {}).get("config_toml")
     if not cfg or "wheel1/position" not in rec.instruments:
         return xa, xb, t, "no positions: full window used"
-    from twin.config import config_from_toml
-
-    c = config_from_toml(cfg)
-    spans = np.asarray(c.track.layout.spans_m())
+    if spans_of is None:
+        return xa, xb, t, "no ring layout given: full window used"
+    spans = np.asarray(spans_of(cfg))
     sl = int(inst.split("/")[1][1:])
     arc = float(np.sum(spans[: sl - 1]))
     wins = []

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 from recordings.mcap_file import Recording
-from recordings.simulated import record_simulation
 from sensors.can_emulator import can_sensors, sensor_samples
 from twin.config import load_config
+from twin.simulated_recording import record_simulation
 
 ROOT = Path(__file__).resolve().parents[1]
 VTRACK = [sys.executable, "-m", "twin.cli"]

@@ -45,7 +45,7 @@ def one_line_exit_2(r: subprocess.CompletedProcess, *needles: str) -> None:
 
 @pytest.fixture(scope="module")
 def rec(tmp_path_factory, _session_cache) -> Path:
-    from recordings.simulated import record_simulation
+    from twin.simulated_recording import record_simulation
     from twin.config import load_config
 
     with pytest.MonkeyPatch.context() as mp:

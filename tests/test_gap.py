@@ -264,7 +264,7 @@ def test_reanalysis_matches_a_rebuilt_basis(cfg):
 
 def test_effects_are_config_and_a_recording_says_which_were_on(tmp_path):
     from recordings.mcap_file import Recording
-    from recordings.simulated import record_simulation
+    from twin.simulated_recording import record_simulation
     from twin.config import ConfigError, config_from_toml, dump_config
     from twin.gap.twin_run import rolling_run
 

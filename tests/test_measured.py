@@ -13,8 +13,8 @@ import pytest
 
 from recordings.compare import alignment, compare
 from recordings.mcap_file import Recording
-from recordings.simulated import record_simulation
-from twin.config import load_config
+from twin.config import load_config, spans_from_toml
+from twin.simulated_recording import record_simulation
 
 VTRACK = [sys.executable, "-m", "twin.cli"]
 
@@ -139,7 +139,7 @@ def test_compare_puts_a_preload_change_where_the_physics_does(sims, tmp_path):
 
 def test_alignment_by_wheel_position(sims):
     with Recording(sims / "a.mcap") as a, Recording(sims / "late.mcap") as b:
-        shift, how = alignment(a, b)
+        shift, how = alignment(a, b, spans_from_toml)
     assert how == "wheel position"
     assert shift == pytest.approx(0.5, abs=2 / 25600)
 
@@ -194,7 +194,8 @@ def test_shipped_dbc_is_the_generated_one():
 
 
 def test_compare_pass_by_window_is_one_span_at_the_sensor(sims, tmp_path):
-    s = compare(sims / "a.mcap", sims / "b.mcap", tmp_path / "pb", window="pass-by", plots=False)
+    s = compare(sims / "a.mcap", sims / "b.mcap", tmp_path / "pb", window="pass-by", plots=False,
+                spans_of=spans_from_toml)
     rail = s["instruments"]["track/s075/rail"]
     assert rail["pass_by"].startswith("1 pass-by window")  # wheel 2 passes sleeper 75 about 0.85 s in
     cfg = load_config(None)

@@ -360,7 +360,7 @@ def cmd_instruments(args: argparse.Namespace) -> int:
 
 
 def cmd_solver(args: argparse.Namespace) -> int:
-    from solver_bridge.server import serve
+    from twin.solver_server import serve
 
     if not args.listen and not args.connect:
         args.connect = ["tcp/127.0.0.1:7447"]
@@ -571,12 +571,13 @@ def cmd_export(args: argparse.Namespace) -> int:
 def cmd_compare(args: argparse.Namespace) -> int:
     from recordings.compare import compare
     from recordings.mcap_file import RecordingError
+    from twin.config import spans_from_toml
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise BadInput(f"{out}: exists and is not a directory")
     try:
-        summary = compare(args.a, args.b, out, args.window)
+        summary = compare(args.a, args.b, out, args.window, spans_of=spans_from_toml)
     except RecordingError as exc:
         raise BadInput(str(exc)) from None
     if not any("axes" in e for e in summary["instruments"].values()):
@@ -665,7 +666,7 @@ def cmd_can(args: argparse.Namespace) -> int:
         raise BadInput("give --source F.mcap (a recording to emulate) or --source live, --plan or --dbc F.dbc")
     try:
         if live:
-            from sensors.can_live import run_live_emulation
+            from twin.can_live import run_live_emulation
 
             rig = args.rig or load_config(args.config).rig_name
             summary = run_live_emulation(rig, args.connect or [], args.interface, args.channel, args.fd, args.rate,

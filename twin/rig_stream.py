@@ -1,7 +1,7 @@
 """Solver state blocks -> the rig's messages: one :class:`~recordings.block_schema.Block`
 per instrument per block, with per-instrument sequence numbers, plus each wheel's
 position stream at the DAQ rate. Shared by ``vtrack run`` (bus and recording) and the
-in-process :func:`recordings.simulated.record_simulation`, so both produce the same
+in-process :func:`twin.simulated_recording.record_simulation`, so both produce the same
 messages."""
 
 from __future__ import annotations

@@ -156,6 +156,12 @@ def config_from_toml(text: str, source: str = "<config>") -> RigConfig:
     return dataclasses.replace(cfg, effects=check_effects(effects, source))
 
 
+def spans_from_toml(text: str) -> list[float]:
+    """The sleeper spans (m, ring order) of the rig a configuration TOML describes (what
+    :mod:`recordings.compare` needs of a recording's configuration, passed in from here)."""
+    return list(config_from_toml(text).track.layout.spans_m())
+
+
 # effects whose physics the full twin already has as a body or a filter of its own
 _MODELLED_IN_FULL_TWIN = {"axle_box_isolation": "the full twin's axle box is a body of the wheel-assembly model"}
 
