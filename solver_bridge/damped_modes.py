@@ -28,7 +28,7 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from solver_bridge.beam import rigid_offset
-from solver_bridge.track_modal import RESIDUAL_BAND, ModalTrack
+from solver_bridge.track_modal import RESIDUAL_BAND, ModalTrack, head_node_order
 
 
 @dataclass(frozen=True)
@@ -83,7 +83,7 @@ def residual_receptance(track: ModalTrack, node_a: int, offset_a: NDArray[np.flo
     where it is negligible)."""
     if track.residual is None:
         return 0.0
-    order = track.elem_nodes[:, 0]
+    order = head_node_order(track.rail_arc_m, track.rail_shapes.shape[0])
     pa = int(np.flatnonzero(order == node_a)[0])
     pb = int(np.flatnonzero(order == node_b)[0])
     n = order.size

@@ -32,7 +32,7 @@ from solver_bridge.modes import MODEL_VERSION, cache_dir, config_hash, craig_bam
 from solver_bridge.track_model import DOF_PER_NODE, TrackModel
 from solver_bridge.track_parameters import TrackParameters
 
-_BASIS_VERSION = "modal-basis-3"  # 2: rows at the resilient DOFs for reanalysis; 3: damping matrix, residual
+_BASIS_VERSION = "modal-basis-4"  # 2: rows at the resilient DOFs for reanalysis; 3: damping matrix, residual; 4: residual at every head node
 RESIDUAL_BAND = 10  # head nodes either side whose residual flexibility is kept (a span and more)
 
 
@@ -63,7 +63,7 @@ class ModalTrack:
     damping_matrix: NDArray[np.float64] | None = None
     # static flexibility (m/N, rad/N m) of every mode above modal_fmax at the head nodes:
     # residual[p, RESIDUAL_BAND + j] is the 6x6 block between the p-th head node in arc
-    # order (elem_nodes[p, 0]) and the one j places on, |j| <= RESIDUAL_BAND
+    # order (head_node_order) and the one j places on, |j| <= RESIDUAL_BAND
     residual: NDArray[np.float64] | None = None
 
     @property
@@ -146,7 +146,8 @@ def modal_track(model: TrackModel, fmax_hz: float, rail_share_min: float, use_ca
     n_total = omega.size
     n_rail = mesh.n_rail_nodes
     ok = omega > 1.0
-    residual = residual_flexibility(model, phi[: DOF_PER_NODE * n_rail, ok], omega[ok], elems[:, 0])
+    residual = residual_flexibility(model, phi[: DOF_PER_NODE * n_rail, ok], omega[ok],
+                                    head_node_order(arc, n_rail))
     # kinetic share of the rail and diagonal modal damping
     m_rail = np.einsum("ij,ij->j", phi, model.M["rail"] @ phi)
     m_all = np.einsum("ij,ij->j", phi, model.mass() @ phi)
@@ -174,6 +175,12 @@ def modal_track(model: TrackModel, fmax_hz: float, rail_share_min: float, use_ca
             pass
     return ModalTrack(omega, zeta, rail_shapes, arc, elems, start, length, head, C, n_total, res_dofs, res_shapes,
                       damping, residual)
+
+
+def head_node_order(rail_arc_m: NDArray[np.float64], n_head: int) -> NDArray[np.int64]:
+    """The head nodes (the first ``n_head`` rail nodes) in arc order along the ring; the
+    two nodes of a joint sit at one arc, side by side."""
+    return np.argsort(np.asarray(rail_arc_m)[:n_head], kind="stable").astype(np.int64)
 
 
 def residual_flexibility(model: TrackModel, rail_rows: NDArray[np.float64], omega: NDArray[np.float64],

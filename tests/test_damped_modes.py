@@ -70,6 +70,7 @@ def test_damped_track_with_residual_matches_the_direct_solve_at_the_rail_head():
     cfg = load_config(None)
     model = assemble(cfg.track)
     tr = modal_track(model, cfg.simulation.modal_fmax_hz, cfg.simulation.rail_share_min)
+    assert tr.residual is not None and tr.residual.shape[0] == model.mesh.n_rail_nodes  # joints' twin nodes too
     dm = damped_modes(tr)
     f = np.geomspace(CENTRES[0] * 2 ** (-1 / 6), CENTRES[-1] * 2 ** (1 / 6), 24 * CENTRES.size)
     node = int(model.mesh.rail_node_at_sleeper[cfg.track.layout.sensor_sleeper - 1])
