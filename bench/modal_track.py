@@ -56,7 +56,8 @@ def main() -> None:
     t0 = time.perf_counter()
     model = assemble(cfg.track)
     print("modal basis (cached, or about 2 minutes to build) ...", file=sys.stderr, flush=True)
-    tr = modal_track(model, cfg.simulation.modal_fmax_hz, cfg.simulation.rail_share_min)
+    tr = modal_track(model, cfg.simulation.modal_fmax_hz, cfg.simulation.rail_share_min,
+                     keep_below_hz=cfg.simulation.keep_all_below_hz)
     print("damped modes of the kept modes ...", file=sys.stderr, flush=True)
     dm = damped_modes(tr)
     lo, hi = CENTRES[0] * 2 ** (-1 / 6), CENTRES[-1] * 2 ** (1 / 6)

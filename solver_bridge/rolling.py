@@ -174,7 +174,7 @@ class RollingRun:
         model = assemble(inputs.track)
         self.model = model
         self.track: ModalTrack = track if track is not None else modal_track(
-            model, sim.modal_fmax_hz, sim.rail_share_min, use_cache=use_cache)
+            model, sim.modal_fmax_hz, sim.rail_share_min, use_cache=use_cache, keep_below_hz=sim.keep_all_below_hz)
         self.aoa_variation = aoa_variation
         tr = self.track
         self.fs = sim.output_rate_hz

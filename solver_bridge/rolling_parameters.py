@@ -227,5 +227,10 @@ class Simulation:
     rail_share_min: float = param(
         0.02, lo=0.0, hi=1.0, doc="modes whose kinetic energy in the rail is below this share are dropped"
     )
+    keep_all_below_hz: float = param(
+        0.0, unit="Hz", lo=0.0, hi=20000.0,
+        doc="modes below this are kept whatever their rail share: the sleepers' own motions on the pads (155 modes "
+            "below 400 Hz on the default rig) that the longitudinal receptance near 160 Hz needs (bench/modal_track.py); "
+            "0: the rail share alone decides")
     settle_s: float = param(0.01, unit="s", lo=0.0, hi=10.0, doc="run-in discarded before output (after the static start)")
     start_arc_m: float = param(0.0, unit="m", lo=0.0, hi=1e3, doc="wheel 1 start, arc from sleeper 1")

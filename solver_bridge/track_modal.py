@@ -113,16 +113,20 @@ def head_weights(xi: float, length_m: float, head_m: float) -> NDArray[np.float6
     return W
 
 
-def basis_path(params: TrackParameters, fmax_hz: float, share_min: float) -> Path:
+def basis_path(params: TrackParameters, fmax_hz: float, share_min: float, keep_below_hz: float = 0.0) -> Path:
     """Where the modal basis of a track configuration is cached (it depends on the track
     parameters only, so a command can tell before assembling anything)."""
-    key = json.dumps([config_hash(params), MODEL_VERSION, _BASIS_VERSION, fmax_hz, share_min])
+    key = json.dumps([config_hash(params), MODEL_VERSION, _BASIS_VERSION, fmax_hz, share_min]
+                     + ([keep_below_hz] if keep_below_hz > 0 else []))
     return cache_dir() / f"basis-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npz"
 
 
-def modal_track(model: TrackModel, fmax_hz: float, rail_share_min: float, use_cache: bool = True) -> ModalTrack:
-    """The reduced track (cached on disk by configuration hash)."""
-    path = basis_path(model.params, fmax_hz, rail_share_min)
+def modal_track(model: TrackModel, fmax_hz: float, rail_share_min: float, use_cache: bool = True,
+                keep_below_hz: float = 0.0) -> ModalTrack:
+    """The reduced track (cached on disk by configuration hash): the modes below
+    ``fmax_hz`` with at least ``rail_share_min`` of their kinetic energy in the rail, and
+    every mode below ``keep_below_hz``."""
+    path = basis_path(model.params, fmax_hz, rail_share_min, keep_below_hz)
     mesh = model.mesh
     head = float(model.rail_point_offset("head")[2])
     elems = np.asarray(mesh.head_elements, dtype=np.int64)
@@ -151,7 +155,7 @@ def modal_track(model: TrackModel, fmax_hz: float, rail_share_min: float, use_ca
     # kinetic share of the rail and diagonal modal damping
     m_rail = np.einsum("ij,ij->j", phi, model.M["rail"] @ phi)
     m_all = np.einsum("ij,ij->j", phi, model.mass() @ phi)
-    keep = (m_rail / m_all >= rail_share_min) & (omega > 1.0)
+    keep = ((m_rail / m_all >= rail_share_min) | (omega < 2 * np.pi * keep_below_hz)) & (omega > 1.0)
     phi = phi[:, keep]
     omega = omega[keep]
     damping = phi.T @ (model.damping() @ phi)

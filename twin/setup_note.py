@@ -21,7 +21,7 @@ def basis_cached(cfg: RigConfig) -> bool:
     from solver_bridge.track_modal import basis_path
 
     sim = cfg.simulation
-    return basis_path(cfg.track, sim.modal_fmax_hz, sim.rail_share_min).exists()
+    return basis_path(cfg.track, sim.modal_fmax_hz, sim.rail_share_min, sim.keep_all_below_hz).exists()
 
 
 def setup_message(cfg: RigConfig) -> str:

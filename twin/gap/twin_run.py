@@ -31,11 +31,12 @@ def base_track(cfg: RigConfig):  # noqa: ANN201
     from solver_bridge.track_model import assemble
 
     sim = cfg.simulation
-    key = f"{config_hash(cfg.track)}-{sim.modal_fmax_hz}-{sim.rail_share_min}"
+    key = f"{config_hash(cfg.track)}-{sim.modal_fmax_hz}-{sim.rail_share_min}-{sim.keep_all_below_hz}"
     if key not in _BASE:
         model = assemble(cfg.track)
         _BASE.clear()  # one configuration at a time: a basis is ~100 MB
-        _BASE[key] = (model, modal_track(model, sim.modal_fmax_hz, sim.rail_share_min))
+        _BASE[key] = (model, modal_track(model, sim.modal_fmax_hz, sim.rail_share_min,
+                                         keep_below_hz=sim.keep_all_below_hz))
     return _BASE[key]
 
 
