@@ -92,11 +92,11 @@ def main() -> None:
         sb = node_point_shape(tr, b, pts[where])[d]
         models = {"diagonal": modal_receptance(tr, sa, sb, f),
                   "damped + residual": damped_point_receptance(tr, dm, a, pts[where], e, b, pts[where], e, f)}
+        bd = band_db(f, direct)
+        ip, _ = find_peaks(20 * np.log10(np.abs(direct)), prominence=3.0)
         for label, modal in models.items():
-            diff = band_db(f, modal) - band_db(f, direct)
-            ld, lm = 20 * np.log10(np.abs(direct)), 20 * np.log10(np.abs(modal))
-            ip, _ = find_peaks(ld, prominence=3.0)
-            im, _ = find_peaks(lm, prominence=1.0)
+            diff = band_db(f, modal) - bd
+            im, _ = find_peaks(20 * np.log10(np.abs(modal)), prominence=1.0)
             pk = []
             for i in ip:
                 j = im[np.argmin(np.abs(f[im] / f[i] - 1))] if im.size else None

@@ -28,7 +28,7 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from solver_bridge.beam import rigid_offset
-from solver_bridge.track_modal import RESIDUAL_BAND, ModalTrack, head_node_order
+from solver_bridge.track_modal import RESIDUAL_BAND, ModalTrack, head_node_order, node_point_shape
 
 
 @dataclass(frozen=True)
@@ -100,8 +100,8 @@ def damped_point_receptance(track: ModalTrack, dm: DampedModes, node_a: int, off
                             dir_b: NDArray[np.float64], f_hz: NDArray[np.float64]) -> NDArray[np.complex128]:
     """Receptance (m/N) between two rail points (rigid offsets from head nodes, unit
     directions): the damped kept modes plus the left-out modes' static flexibility."""
-    sa = np.asarray(dir_a, float) @ (rigid_offset(np.asarray(offset_a, float)) @ track.rail_shapes[node_a])
-    sb = np.asarray(dir_b, float) @ (rigid_offset(np.asarray(offset_b, float)) @ track.rail_shapes[node_b])
+    sa = np.asarray(dir_a, float) @ node_point_shape(track, node_a, offset_a)
+    sb = np.asarray(dir_b, float) @ node_point_shape(track, node_b, offset_b)
     return damped_receptance(dm, sa, sb, f_hz) + residual_receptance(track, node_a, offset_a, dir_a, node_b, offset_b,
                                                                       dir_b)
 

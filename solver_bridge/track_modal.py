@@ -116,8 +116,7 @@ def head_weights(xi: float, length_m: float, head_m: float) -> NDArray[np.float6
 def basis_path(params: TrackParameters, fmax_hz: float, share_min: float, keep_below_hz: float = 0.0) -> Path:
     """Where the modal basis of a track configuration is cached (it depends on the track
     parameters only, so a command can tell before assembling anything)."""
-    key = json.dumps([config_hash(params), MODEL_VERSION, _BASIS_VERSION, fmax_hz, share_min]
-                     + ([keep_below_hz] if keep_below_hz > 0 else []))
+    key = json.dumps([config_hash(params), MODEL_VERSION, _BASIS_VERSION, fmax_hz, share_min, keep_below_hz])
     return cache_dir() / f"basis-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npz"
 
 

@@ -26,12 +26,11 @@ _BASE: dict[str, Any] = {}
 
 def base_track(cfg: RigConfig):  # noqa: ANN201
     """(model, reduced track) of the configuration's own track, cached in the process."""
-    from solver_bridge.modes import config_hash
-    from solver_bridge.track_modal import modal_track
+    from solver_bridge.track_modal import basis_path, modal_track
     from solver_bridge.track_model import assemble
 
     sim = cfg.simulation
-    key = f"{config_hash(cfg.track)}-{sim.modal_fmax_hz}-{sim.rail_share_min}-{sim.keep_all_below_hz}"
+    key = str(basis_path(cfg.track, sim.modal_fmax_hz, sim.rail_share_min, sim.keep_all_below_hz))
     if key not in _BASE:
         model = assemble(cfg.track)
         _BASE.clear()  # one configuration at a time: a basis is ~100 MB
