@@ -65,7 +65,6 @@ def main() -> None:
                  + [simulate(cfg.rolling_inputs(), args.duration).summary["real_time_factor"] for _ in range(2)])
     t_run = time.perf_counter() - t
     s = res.summary
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     run = RollingRun(cfg.rolling_inputs())
     f_p2 = run.p2_resonance_hz()
     a = res.arrays
@@ -156,6 +155,40 @@ def main() -> None:
             f"| the same, wheel 1 acceleration Z | {row('w1_wheel_accel', 2)} dB | - |",
             f"| the same, rail Z at sleeper 75 | {row('rail_accel_s075', 2)} dB | - |",
         ]
+    # the option that steps the damped modes (solver_bridge.damped_kernel) and the residual
+    # flexibility at the contact: its cost against the default in this run, and how much it
+    # changes what rolls (its receptance against the direct solve: tests/test_damped_modes)
+    cpl_inputs = cfg.rolling_inputs()
+    cpl_inputs = dataclasses.replace(cpl_inputs, simulation=dataclasses.replace(cpl_inputs.simulation,
+                                                                                coupled_damping=True))
+    t = time.perf_counter()
+    simulate(cpl_inputs, 0.05)  # damped modes (cached beside the basis), compile
+    t_cpl_prep = time.perf_counter() - t
+    cpl = simulate(cpl_inputs, args.duration)
+    crtf = sorted([cpl.summary["real_time_factor"]]
+                  + [simulate(cpl_inputs, args.duration).summary["real_time_factor"] for _ in range(2)])
+    ca = cpl.arrays
+
+    def cdiff(key, c, lo, hi):
+        return band(ca[key][:, c], lo, hi) - band(a[key][:, c], lo, hi)
+
+    def crow(key, c):
+        return " / ".join(f"{cdiff(key, c, lo, hi):+.1f}" for lo, hi in bands)
+
+    cm = cpl.summary["wheels"][0]["mean_force_n"]
+    coupled_rows = [
+        f"| real-time factor, option `coupled_damping = true` ({cpl.summary['track_columns']} state columns for the "
+        f"{s['track_modes']} modes: two per complex pair; first preparation {t_cpl_prep:.0f} s) | {crtf[1]:.2f}x "
+        f"({crtf[0]:.2f}-{crtf[2]:.2f}); the default in this run {rtf[1]:.2f}x: {rtf[1] / crtf[1]:.2f}x the cost | - |",
+        f"| coupled minus diagonal in 0.1-0.6 / 0.6-2 / 2-5 / 5-10 kHz: wheel 1 Fz | {crow('w1_contact_force', 2)} dB | - |",
+        f"| the same, wheel 1 Fy | {crow('w1_contact_force', 1)} dB | - |",
+        f"| the same, wheel 1 Fx | {crow('w1_contact_force', 0)} dB | - |",
+        f"| the same, wheel 1 acceleration Z | {crow('w1_wheel_accel', 2)} dB | - |",
+        f"| the same, rail Z at sleeper 75 | {crow('rail_accel_s075', 2)} dB | - |",
+        f"| coupled, wheel 1 mean force x / y / z | {cm['x']:.0f} / {cm['y']:.0f} / {cm['z']:.0f} N, "
+        f"{cpl.summary['contact_unconverged_solves']} unconverged contact solves | - |",
+    ]
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     lines = [
         "## Rolling simulation (issue 3)",
         "",
@@ -171,7 +204,8 @@ def main() -> None:
         f"| {args.duration:g} s simulated, two wheels, x/y/z | {s['wall_s']:.2f} s wall | - |",
         f"| real-time factor (median of 3 runs; min-max) | {rtf[1]:.2f}x ({rtf[0]:.2f}-{rtf[2]:.2f}) | >= 10x |",
         *lumped_rows,
-        f"| peak memory of the run (max RSS, basis cached) | {peak_mb:.0f} MB | <= 2048 MB |",
+        *coupled_rows,
+        f"| peak memory of the runs (max RSS, basis cached; the coupled option's included) | {peak_mb:.0f} MB | <= 2048 MB |",
         f"| P2 (linear model at the contact) | {f_p2:.0f} Hz | - |",
         "",
         "Plots: `bench/out/rolling_contact_force_psd.png`, `rolling_wheel_vs_axlebox.png`, "

@@ -22,6 +22,7 @@ against the direct solve (bench/modal_track.py, tests/test_damped_modes.py).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import scipy.linalg as sla
@@ -164,3 +165,40 @@ def real_form(dm: DampedModes) -> RealForm:
     return RealForm(cols, np.arange(0, 2 * n_pairs, 2), lam.real.copy(), lam.imag.copy(),
                     np.arange(2 * n_pairs, cols.shape[1]), dm.poles[~pair].real.copy(),
                     np.where(re_part, 1.0, -1.0))
+
+
+def damped_cache_path(basis: Path) -> Path:
+    """Where the damped modes of the basis cached at ``basis`` are cached."""
+    return basis.with_name(basis.stem + "-damped.npz")
+
+
+def cached_real_form(track: ModalTrack, path: Path | None) -> RealForm:
+    """:func:`real_form` of :func:`damped_modes`, cached at ``path`` (beside the basis it
+    belongs to; None: not cached) - the eigen-solve of the 2 n state matrix takes tens of
+    seconds and depends on nothing else."""
+    if path is not None and path.exists():
+        try:
+            with np.load(path) as z:
+                return RealForm(z["columns"], z["pair_start"], z["sigma"], z["omega_d"], z["real_cols"],
+                                z["real_pole"], z["real_sign"])
+        except (OSError, KeyError, ValueError):
+            pass
+    rf = real_form(damped_modes(track))
+    if path is not None:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(path.stem + ".tmp.npz")
+            np.savez(tmp, columns=rf.columns, pair_start=rf.pair_start, sigma=rf.sigma, omega_d=rf.omega_d,
+                     real_cols=rf.real_cols, real_pole=rf.real_pole, real_sign=rf.real_sign)
+            tmp.replace(path)
+        except OSError:
+            pass
+    return rf
+
+
+def kernel_columns(rf: RealForm) -> NDArray[np.float64]:
+    """The real form's columns in the rolling kernel's order (solver_bridge.damped_kernel):
+    every pair's P, then every pair's R (pair b: columns b and n_pairs + b), then the
+    real poles' (n_modes, 2 n_pairs + n_real)."""
+    return np.ascontiguousarray(np.hstack([rf.columns[:, rf.pair_start], rf.columns[:, rf.pair_start + 1],
+                                           rf.columns[:, rf.real_cols]]))

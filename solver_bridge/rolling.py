@@ -30,12 +30,14 @@ from numpy.typing import NDArray
 from scipy.optimize import brentq
 
 from solver_bridge.contact import CreepLaw, HertzPatch, creep_forces, creep_law, hertz_patch, ring_spin_creepage
+from solver_bridge.damped_kernel import knot_compliance_d, pair_tables, real_tables
+from solver_bridge.damped_modes import RealForm, cached_real_form, damped_cache_path, kernel_columns
 from solver_bridge.lumping import LumpedTrack, joint_coherence, lumped_track
 from solver_bridge.rolling_parameters import ContactParameters, OperatingCondition, Roughness, Simulation, WheelAssembly
 from solver_bridge.roughness import Profile, add_joint_dips, contact_filtered, load_profile_csv, synthetic_profile
 from solver_bridge.schema import ParameterError
-from solver_bridge.time_kernel import advance, compliance_table, init_knots, knot_compliance
-from solver_bridge.track_modal import ModalTrack, modal_track
+from solver_bridge.time_kernel import advance, compliance_table, init_knots, knot_compliance, residual_table
+from solver_bridge.track_modal import ModalTrack, basis_path, head_node_order, modal_track
 from solver_bridge.track_model import assemble
 from solver_bridge.track_parameters import TrackParameters
 from solver_bridge.wheel_assembly import WheelAssemblyModel, wheel_assembly_model
@@ -164,6 +166,9 @@ class RollingRun:
             raise ParameterError("condition.speed_m_per_s", "a rolling simulation needs a speed above 0.05 m/s")
         if cond.preload_n <= 0.0:
             raise ParameterError("condition.preload_n", "a rolling simulation needs a preload above 0 N")
+        if sim.coupled_damping and sim.lump_above_hz > 0.0:
+            raise ParameterError("simulation.coupled_damping",
+                                 "the damped modes are stepped exactly: set lump_above_hz = 0 to use them")
         self.inputs = inputs
         # a measured profile is checked before anything expensive is built
         self._rail_csv = None
@@ -206,6 +211,32 @@ class RollingRun:
         self.rail_shapes = c(tr.rail_shapes[:, :, self.low]) if self.lumped is not None else tr.rail_shapes
         nm = self.low.size
         w = tr.omega[self.low]
+        # the damped modes (solver_bridge.damped_kernel): the kernel's columns are then the
+        # real form's shape columns instead of the modes
+        self.real_form: RealForm | None = None
+        self.pc = np.zeros((10, 0))
+        self.rc = np.zeros((6, 0))
+        self.cols = np.zeros((0, 0))
+        self.dmat = np.zeros((0, 0))
+        if sim.coupled_damping:
+            bp = basis_path(inputs.track, sim.modal_fmax_hz, sim.rail_share_min, sim.keep_all_below_hz)
+            own = use_cache and track is None
+            self.real_form = cached_real_form(tr, damped_cache_path(bp) if own else None)
+            rf = self.real_form
+            self.cols = kernel_columns(rf)
+            npr = rf.sigma.size
+            Ap = np.zeros((npr, 2, 2))
+            Ap[:, 0, 0] = Ap[:, 1, 1] = rf.sigma
+            Ap[:, 0, 1] = rf.omega_d
+            Ap[:, 1, 0] = -rf.omega_d
+            T, G0, G1 = _foh(Ap, np.broadcast_to(np.diag([1.0, -1.0]), (npr, 2, 2)), self.dt)
+            self.pc = pair_tables(T, G0, G1, rf.sigma, rf.omega_d)
+            t, g0, g1 = _foh(rf.real_pole[:, None, None], rf.real_sign[:, None, None], self.dt)
+            self.rc = real_tables(t[:, 0, 0], g0[:, 0, 0], g1[:, 0, 0], rf.real_pole, rf.real_sign)
+            self.dmat = c(tr.damping_matrix if tr.damping_matrix is not None else np.diag(2.0 * tr.zeta * tr.omega))
+            n_rail = tr.rail_shapes.shape[0]
+            self.rail_shapes = c((tr.rail_shapes.reshape(-1, tr.n_modes) @ self.cols).reshape(n_rail, 6, -1))
+            nm = self.cols.shape[1]
         self.p11, self.p12, self.p21, self.p22, self.b0q, self.b0v, self.b1q, self.b1v = _modal_foh(
             w, tr.zeta[self.low], self.dt)
         self.omega2 = c(w**2)
@@ -263,12 +294,8 @@ class RollingRun:
         C = tr.circumference_m
         self.s0 = np.array([sim.start_arc_m, sim.start_arc_m + 0.5 * C])
         # static equilibrium ---------------------------------------------------------
-        self.q = np.zeros(nm)
-        self.qd = np.zeros(nm)
-        shapes0 = [tr.head_shape(s)[:, self.low] for s in self.s0]
-        f_modal = -sum(sh.T @ self.F0 for sh in shapes0)
-        self.q = f_modal / w**2
-        self.fm = c(f_modal)
+        shapes0 = [self.kernel_shape(tr.head_shape(s)) for s in self.s0]
+        self._static_track(shapes0)
         ur0 = [sh @ self.q for sh in shapes0]
         self._build_roughness(inputs)
         r_start = [float(self.rough_profile_at(k, np.array([0.0]))[0]) for k in range(N_WHEELS)]
@@ -313,24 +340,36 @@ class RollingRun:
         self.gq_tab = np.zeros((self.n_knots, 3, 3))
         self.gv_tab = np.zeros((self.n_knots, 3, 3))
         compliance_table(self.n_knots, self.knot_m, C, tr.elem_start_m, tr.elem_length_m, tr.elem_nodes,
-                         self.rail_shapes, tr.head_height_m, self.wts, self.nside, self.b1q, self.b1v,
+                         self.rail_shapes, tr.head_height_m, self.wts, self.nside, self.b1q, self.b1v, self.pc, self.rc,
                          self.gq_tab, self.gv_tab)
+        # with the damped modes, the modes above the basis's top as a static compliance at
+        # the contact (the basis's residual flexibility through the patch): without it the
+        # vertical point receptance is 6 dB low at 6.3 kHz (bench/modal_track.py)
+        self.rq_tab = np.zeros((0, 3, 3))
+        if self.real_form is not None and tr.residual is not None:
+            order = head_node_order(tr.rail_arc_m, tr.residual.shape[0])
+            node_pos = np.full(int(tr.elem_nodes.max()) + 1, -1, dtype=np.int64)
+            node_pos[order] = np.arange(order.size)
+            self.rq_tab = np.zeros((self.n_knots, 3, 3))
+            residual_table(self.n_knots, self.knot_m, C, tr.elem_start_m, tr.elem_length_m, tr.elem_nodes,
+                           tr.head_height_m, self.wts, self.nside, tr.residual, node_pos, self.rq_tab)
         for k in range(N_WHEELS):
             init_knots(k, int(self.knot_idx[k]), self.knot_m, C, tr.elem_start_m, tr.elem_length_m, tr.elem_nodes,
                        self.rail_shapes, tr.head_height_m, self.praw, self.pbank, self.pws, self.pwp, self.pnear,
                        self.ltab, self.pitch, self.wts, self.nside, self.knots, self.pknots, self.pact, self.psens,
                        self.mtab, self.joint_arcs, self.coherence, JOINT_RAMP_M)
             for sl, gq, gv in ((0, self.gq_a, self.gv_a), (1, self.gq_b, self.gv_b)):
-                knot_compliance(self.knots[k, sl], self.b1q, self.b1v, gq[k], gv[k], False)
+                if self.real_form is not None:
+                    knot_compliance_d(self.knots[k, sl], self.pc, self.rc, gq[k], gv[k])
+                else:
+                    knot_compliance(self.knots[k, sl], self.b1q, self.b1v, gq[k], gv[k], False)
                 for ib in range(3 * k, 3 * k + 3):
                     if self.pact[ib, sl]:
                         knot_compliance(self.pknots[ib, sl], self.pb1q, self.pb1v, gq[k], gv[k], True)
         # the static start sits at knot-interpolated shapes; re-solve the track statics
         # with exactly the kernel's interpolation so the start is an equilibrium of it
         phis = [self._interp_shape(k) for k in range(N_WHEELS)]
-        f_modal = -sum(ph.T @ self.F0 for ph in phis)
-        self.q = f_modal / w**2
-        self.fm = c(f_modal)
+        self._static_track(phis)
         u_lumped = np.zeros(N_WHEELS)
         for k in range(N_WHEELS if npm else 0):
             al = (self.s_arc[k] - self.knot_idx[k] * self.knot_m) / self.knot_m
@@ -340,13 +379,14 @@ class RollingRun:
                 self.pq[ib] = self.pfm[ib] / self.pomega2
                 u_lumped[k] += L[2] @ self.pq[ib]
         for k in range(N_WHEELS):
-            z0, d = self._static_wheel(wa, phis[k][2] @ self.q + u_lumped[k] + r_start[k] - delta0)
+            u_res = -(self.residual_flexibility(k) @ self.F0)[2]  # the residual flexibility's static share
+            z0, d = self._static_wheel(wa, phis[k][2] @ self.q + u_lumped[k] + u_res + r_start[k] - delta0)
             self.X[k, :nd] = z0
             self.dvec = d
         Bw[nd:, 3] = Minv @ self.dvec
         Phi_w, B0w, B1w = _foh(Aw, Bw, self.dt)
         self.Bd = c(B0w[:, 3] + B1w[:, 3])
-        self.sensor_shape = c(tr.head_shape(self.sensor_arc)[:, self.low])
+        self.sensor_shape = c(self.kernel_shape(tr.head_shape(self.sensor_arc)))
         self.Wc = c(wa.W)
         self.Wpt = c(wa.wheel_point_map())
         # the sample's outputs straight from the wheel state and the contact force, rows:
@@ -374,6 +414,34 @@ class RollingRun:
         self.t_output0 = self.t
 
     # --- helpers ----------------------------------------------------------------------
+    def kernel_shape(self, shape: NDArray[np.float64]) -> NDArray[np.float64]:
+        """A (3, n_modes) rail point shape of the basis as the kernel's columns: the
+        exact modes', or the damped blocks' columns."""
+        if self.real_form is not None:
+            return np.ascontiguousarray(shape @ self.cols)
+        return np.ascontiguousarray(shape[:, self.low])
+
+    def _static_track(self, shapes: list[NDArray[np.float64]]) -> None:
+        """The track at rest under the steady forces F0 at the wheels' shapes (kernel
+        columns): q = f / omega^2 per mode, or per damped pair or pole x = -A^-1 B f with
+        its v = A x = -B f (whose modal sum is zero)."""
+        f = -sum(sh.T @ self.F0 for sh in shapes)
+        self.fm = np.ascontiguousarray(f)
+        if self.real_form is None:
+            self.q = f / self.omega2
+            self.qd = np.zeros_like(f)
+            return
+        rf = self.real_form
+        npr = rf.sigma.size
+        Bf = np.concatenate([f[:npr], -f[npr:2 * npr], rf.real_sign * f[2 * npr:]])
+        # pair: A^-1 = [[sigma, -omega], [omega, sigma]] / (sigma^2 + omega^2)
+        sg, om = rf.sigma, rf.omega_d
+        mag = sg**2 + om**2
+        p, r = Bf[:npr], Bf[npr:2 * npr]
+        x = np.concatenate([-(sg * p - om * r) / mag, -(om * p + sg * r) / mag, -Bf[2 * npr:] / rf.real_pole])
+        self.q = np.ascontiguousarray(x)
+        self.qd = np.ascontiguousarray(-Bf)
+
     def _creep(self, nux: float, nuy: float, n: float) -> NDArray[np.float64]:
         """Steady creep forces (Fx, Fy) at the preload's patch, the ring's spin included."""
         return creep_forces(self.law, n, nux, nuy, self.spin)
@@ -383,6 +451,16 @@ class RollingRun:
         """Per wheel: contact solves (one per wheel and step, the run-in included) that
         stopped at the iteration cap without meeting the tolerance."""
         return self.energy[12:12 + N_WHEELS].astype(np.int64)
+
+    def residual_flexibility(self, k: int) -> NDArray[np.float64]:
+        """The static compliance (3 x 3, m/N) of the modes above the basis's top at wheel
+        k's contact, as the kernel interpolates it (zero without the damped modes)."""
+        if not self.rq_tab.shape[0]:
+            return np.zeros((3, 3))
+        n = self.rq_tab.shape[0]
+        i = int(self.knot_idx[k])
+        al = (self.s_arc[k] - i * self.knot_m) / self.knot_m
+        return self.rq_tab[i % n] + al * (self.rq_tab[(i + 1) % n] - self.rq_tab[i % n])
 
     def _interp_shape(self, k: int) -> NDArray[np.float64]:
         al = (self.s_arc[k] - self.knot_idx[k] * self.knot_m) / self.knot_m
@@ -464,7 +542,7 @@ class RollingRun:
             advance(
                 n, self.sub, self.dt, self.v, tr.circumference_m, self.knot_m,
                 self.p11, self.p12, self.p21, self.p22, self.b0q, self.b0v, self.b1q, self.b1v, self.omega2, self.two_zw,
-                self.q, self.qd, self.fm,
+                self.q, self.qd, self.fm, self.pc, self.rc, self.cols, self.dmat,
                 tr.elem_start_m, tr.elem_length_m, tr.elem_nodes, self.rail_shapes, tr.head_height_m, self.sensor_shape,
                 self.s_arc, self.knot_idx, self.knots, self.slot, self.gq_a, self.gq_b, self.gv_a, self.gv_b,
                 self.Ad, self.Bw0, self.Bw1, self.Bd, self.X, self.F, self.Wc,
@@ -474,7 +552,7 @@ class RollingRun:
                 np.ascontiguousarray(rough[:, :nsteps]), np.ascontiguousarray(r_dt),
                 self.pp11, self.pp12, self.pp21, self.pp22, self.pb0q, self.pb0v, self.pb1q, self.pb1v, self.pomega2,
                 self.ptwo_zw, self.pq, self.pqd, self.pfm, self.pknots, self.psens, self.ltab, self.mtab, self.pitch,
-                self.gq_tab, self.gv_tab, self.praw, self.wts, self.nside,
+                self.gq_tab, self.gv_tab, self.praw, self.wts, self.nside, self.rq_tab,
                 self.pbank, self.pact, self.pfrozen, self.joint_arcs, self.pws, self.pwp, self.pnear, self.coherence,
                 JOINT_RAMP_M,
                 out_f, out_w, out_ab, out_wc, out_arc, out_rail, out_delta, self.energy,
@@ -506,7 +584,10 @@ class RollingRun:
 
         f = np.asarray(f_hz, float)
         sh = self.track.head_shape(self.s0[wheel])[2]
-        a_t = modal_receptance(self.track, sh, sh, f)
+        if self.real_form is not None:
+            a_t = self.real_form.receptance(sh, sh, f)
+        else:
+            a_t = modal_receptance(self.track, sh, sh, f)
         i = self.inputs
         return transfer_from_track(f, a_t, i.track.material, i.wheel, i.condition, i.contact)
 
@@ -520,13 +601,19 @@ class RollingRun:
     def stored_energy(self) -> float:
         """Kinetic plus potential energy of track, wheels and Hertz springs (J), in the
         frame of the main beam (the steady spin of the wheels excluded)."""
-        e = 0.5 * float(np.sum(self.qd**2 + self.omega2 * self.q**2))
+        if self.real_form is not None:  # the kept modes' own coordinates from the blocks'
+            q, qd = self.cols @ self.q, self.cols @ self.qd
+            e = 0.5 * float(np.sum(qd**2 + self.track.omega**2 * q**2))
+        else:
+            e = 0.5 * float(np.sum(self.qd**2 + self.omega2 * self.q**2))
         e += 0.5 * float(np.sum(self.pqd**2 + self.pomega2 * self.pq**2))  # lumped oscillators
         nd = self.wa.n
         for k in range(N_WHEELS):
             z, zd = self.X[k, :nd], self.X[k, nd:].copy()
             zd[6] -= -self.nux0 * self.v  # spin relative to the steady creep rotation
             e += 0.5 * float(zd @ self.wa.M @ zd + z @ self.wa.K @ z)
+        for k in range(N_WHEELS):
+            e += 0.5 * float(self.F[k] @ self.residual_flexibility(k) @ self.F[k])
         for k in range(N_WHEELS):
             n = self.F[k, 2]
             if n > 0:
@@ -610,6 +697,8 @@ def simulate(inputs: RollingInputs, duration_s: float, progress=None, use_cache:
         "wall_s": wall,
         "real_time_factor": float(t.size / run.fs / wall) if wall > 0 else None,
         "track_modes": int(run.low.size),  # integrated exactly
+        "track_damping": "coupled" if run.real_form is not None else "diagonal",
+        "track_columns": int(run.q.size),  # the kernel's state columns (two per damped pair)
         "lumped_oscillators_per_wheel": int(run.pq.shape[1]),
         "track_modes_below_fmax": run.track.n_modes_total,
         "hertz": {"a_mm": run.patch.a_m * 1e3, "b_mm": run.patch.b_m * 1e3, "p0_gpa": run.patch.p0_pa / 1e9},

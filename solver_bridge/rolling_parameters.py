@@ -234,3 +234,14 @@ class Simulation:
             "0: the rail share alone decides")
     settle_s: float = param(0.01, unit="s", lo=0.0, hi=10.0, doc="run-in discarded before output (after the static start)")
     start_arc_m: float = param(0.0, unit="m", lo=0.0, hi=1e3, doc="wheel 1 start, arc from sleeper 1")
+    coupled_damping: bool = param(
+        False,
+        doc="step the track's damped (complex) modes, the pads' and fastenings' non-proportional damping kept "
+            "(solver_bridge.damped_kernel), instead of the modal damping matrix's diagonal: the rolling track's "
+            "receptance then follows the direct solve the hammer calibration uses (bench/modal_track.py), at about "
+            "twice the kernel's cost; needs lump_above_hz = 0")
+
+    def _check(self, prefix: str) -> None:
+        if self.coupled_damping and self.lump_above_hz > 0.0:
+            raise ParameterError(f"{prefix}coupled_damping",
+                                 "the damped modes are stepped exactly: set lump_above_hz = 0 to use them")

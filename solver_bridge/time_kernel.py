@@ -18,6 +18,8 @@ import math
 import numpy as np
 from numba import njit
 
+from solver_bridge.damped_kernel import damping_power_d, end_states_d, fused_d, knot_compliance_d, predict_d
+
 
 @njit(cache=True, fastmath=False)
 def head_weights_nb(xi, L, h, out):
@@ -503,6 +505,28 @@ def _fused(qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, senso
 
 
 @njit(cache=True, fastmath=True)
+def _energy_rates_d(qp, vp, pc, rc, knots, slot_now, al, F, res, cols, dmat, phi, xs, vs, fs, accs, scratch):
+    """:func:`_energy_rates` for the damped modes (solver_bridge.damped_kernel): the
+    end-of-step states into scratch (qp, vp are left as they are), the damping power in
+    the kept modes' own coordinates, the wheels' rail velocities and slope numerators."""
+    nw = F.shape[0]
+    for k in range(nw):
+        A = knots[k, slot_now[k]]
+        B = knots[k, (slot_now[k] + 1) % 3]
+        for c in range(3):
+            for m in range(qp.size):
+                phi[3 * k + c, m] = A[c, m] + al[k] * (B[c, m] - A[c, m])
+    end_states_d(phi, F, qp, vp, pc, rc, xs, vs, fs, accs)
+    res[3] = damping_power_d(cols, dmat, vs, scratch)
+    for k in range(nw):
+        A = knots[k, slot_now[k]]
+        B = knots[k, (slot_now[k] + 1) % 3]
+        res[4 + 3 * k] = np.dot(phi[3 * k], vs)
+        res[5 + 3 * k] = np.dot(phi[3 * k + 1], vs)
+        res[6 + 3 * k] = np.dot(B[2] - A[2], xs)
+
+
+@njit(cache=True, fastmath=True)
 def _table_at(table, arc, circ, pitch, out):
     """out = the lumped table (n_tab, 3, P) linearly interpolated at an arc."""
     n = table.shape[0]
@@ -652,14 +676,14 @@ def _loaded(pact, ib, s):
 
 
 @njit(cache=True)
-def patch_knot(i, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, h, wts, nside, out):
-    """(3, nm) shape the contact patch sees centred at knot i: the point shapes at knots
-    i - nside .. i + nside weighted with ``wts``. The weighting is summed on the element
-    rows first (a 2 mm patch spans at most two 16 mm elements, three nodes), so the
-    shape costs one combination of rail rows instead of 2 nside + 1."""
+def _patch_weights(i, knot_m, circ, elem_start, elem_len, elem_nodes, h, wts, nside, wn, nodes):
+    """The patch centred at knot i as weights on rail nodes: wn[c, t, d] on DOF d of node
+    nodes[t] for direction c (zeroed and filled here); returns the node count. The
+    weighting is summed on the element rows (a 2 mm patch spans at most two 16 mm
+    elements, three nodes)."""
     w = np.empty((3, 12))
-    nodes = np.full(4, -1, np.int64)
-    wn = np.zeros((3, 4, 6))
+    nodes[:] = -1
+    wn[:, :, :] = 0.0
     nn = 0
     for j in range(2 * nside + 1):
         s = ((i + j - nside) * knot_m) % circ
@@ -683,7 +707,51 @@ def patch_knot(i, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, h
             for c in range(3):
                 for d in range(6):
                     wn[c, slot, d] += wts[j] * w[c, 6 * side + d]
+    return nn
+
+
+@njit(cache=True)
+def patch_knot(i, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, h, wts, nside, out):
+    """(3, nm) shape the contact patch sees centred at knot i: the point shapes at knots
+    i - nside .. i + nside weighted with ``wts`` (:func:`_patch_weights`), so the shape
+    costs one combination of rail rows instead of 2 nside + 1."""
+    nodes = np.empty(4, np.int64)
+    wn = np.empty((3, 4, 6))
+    nn = _patch_weights(i, knot_m, circ, elem_start, elem_len, elem_nodes, h, wts, nside, wn, nodes)
     _combine_nodes(wn, nodes, nn, rail_shapes, out)
+
+
+@njit(cache=True)
+def residual_table(n_knots, knot_m, circ, elem_start, elem_len, elem_nodes, h, wts, nside, residual, node_pos, out):
+    """The static flexibility of the modes above the basis's top (m/N) that the patch
+    centred at each knot sees, out (n_knots, 3, 3): the patch's node weights through
+    the basis's banded residual blocks (``residual[p, band + j]``: head node at arc
+    order position p to the one j further on; ``node_pos``: a node's position)."""
+    band = (residual.shape[1] - 1) // 2
+    nh = residual.shape[0]
+    nodes = np.empty(4, np.int64)
+    wn = np.empty((3, 4, 6))
+    for i in range(n_knots):
+        nn = _patch_weights(i, knot_m, circ, elem_start, elem_len, elem_nodes, h, wts, nside, wn, nodes)
+        o = out[i]
+        o[:, :] = 0.0
+        for t in range(nn):
+            pa = node_pos[nodes[t]]
+            for u in range(nn):
+                j = (node_pos[nodes[u]] - pa + nh // 2) % nh - nh // 2
+                if abs(j) > band:
+                    continue
+                R = residual[pa, band + j]
+                for c in range(3):
+                    for d in range(3):
+                        acc = 0.0
+                        for p in range(6):
+                            wp = wn[c, t, p]
+                            if wp == 0.0:
+                                continue
+                            for q in range(6):
+                                acc += wp * R[p, q] * wn[d, u, q]
+                        o[c, d] += acc
 
 
 @njit(cache=True, fastmath=True)
@@ -742,14 +810,18 @@ def _combine_nodes(wn, nodes, nn, rail_shapes, out):
 
 @njit(cache=True)
 def compliance_table(n_knots, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, h, wts, nside, b1q, b1v,
-                     gq_tab, gv_tab):
-    """The exact modes' instantaneous compliance (:func:`knot_compliance`) of the patch
-    shape at every knot of the ring (gq_tab, gv_tab: (n_knots, 3, 3)); knot i and
-    i + n_knots are the same place (the knots divide the ring evenly)."""
+                     pc, rc, gq_tab, gv_tab):
+    """The exact modes' instantaneous compliance (:func:`knot_compliance`, or the damped
+    modes' :func:`solver_bridge.damped_kernel.knot_compliance_d` when ``pc`` or ``rc`` has columns)
+    of the patch shape at every knot of the ring (gq_tab, gv_tab: (n_knots, 3, 3)); knot
+    i and i + n_knots are the same place (the knots divide the ring evenly)."""
     shape = np.empty((3, rail_shapes.shape[2]))
     for i in range(n_knots):
         patch_knot(i, knot_m, circ, elem_start, elem_len, elem_nodes, rail_shapes, h, wts, nside, shape)
-        knot_compliance(shape, b1q, b1v, gq_tab[i], gv_tab[i], False)
+        if pc.shape[1] + rc.shape[1]:
+            knot_compliance_d(shape, pc, rc, gq_tab[i], gv_tab[i])
+        else:
+            knot_compliance(shape, b1q, b1v, gq_tab[i], gv_tab[i], False)
 
 
 @njit(cache=True)
@@ -916,6 +988,10 @@ def advance(
     # track
     p11, p12, p21, p22, b0q, b0v, b1q, b1v, omega2, two_zw,
     q, qd, fm,
+    # the damped modes' pair and real-pole tables (solver_bridge.damped_kernel; no columns:
+    # the diagonal track), their columns in the kept modes' coordinates and the whole
+    # damping matrix (for the energy account)
+    pc, rc, cols, dmat,
     elem_start, elem_len, elem_nodes, rail_shapes, head_h, sensor_shape,
     # wheels (stacked over k = 0, 1)
     s_arc, knot_idx, knots, slot, gq_a, gq_b, gv_a, gv_b,
@@ -927,6 +1003,9 @@ def advance(
     # the exact modes' compliance at every knot; the lumped point shapes in rings of
     # 2 nside + 1; the patch weights
     gq_tab, gv_tab, praw, wts, nside,
+    # the modes above the basis's top as a static compliance at every knot (m/N; (0, 3, 3):
+    # none), in series with the contact (residual_table)
+    rq_tab,
     # lumped banks (3 per wheel: shared, side 0's, side 1's): the side of each raw point,
     # each bank's activity per slot, whether its states are frozen (it was out of the
     # patch), the joints' arcs on the ring, the raw points' bank weights, each
@@ -937,6 +1016,9 @@ def advance(
     energy,
 ):
     """Advance ``n_out`` output samples of ``sub`` steps each; returns the step count.
+
+    With columns in ``pc`` or ``rc`` the track is the damped modes (q, qd, fm are then the
+    columns' x, v, f; solver_bridge.damped_kernel) and the per-mode arrays are not used.
 
     The track state enters and leaves as (q, qd, fm) at the end of a step. Inside, one
     predict pass starts the first step, then every step is the contact solve followed
@@ -963,6 +1045,10 @@ def advance(
     Jinv = np.zeros((nw, 3, 3))  # each contact's inverse Jacobian, carried from step to step
     Fprev = F.copy()  # the force one and two steps back (a block starts from a constant guess)
     Fprev2 = F.copy()
+    Fn = F.copy()  # the force at the start of the step (the residual flexibility's rate)
+    nrq = rq_tab.shape[0]
+    Rk = np.zeros((nw, 3, 3))  # the residual flexibility at each contact this step
+    Rs = np.zeros((nw, 3, 3))  # and its change per metre of arc
     Xp = np.empty((nw, nx))
     dp = np.empty(3)
     wp = np.empty(3)
@@ -994,14 +1080,25 @@ def advance(
                         pknots, psens, ltab, mtab, pitch, pb1q, pb1v, praw, wts, nside, pbank, pact, joints, pws, pwp,
                         pnear, coh, ramp_m)
         al[k] = (s_arc[k] - knot_idx[k] * knot_m) / knot_m
-    _pass1(q, qd, fm, p11, p12, p21, p22, b0q, b0v, qp, vp, knots[0, slot[0]], knots[0, (slot[0] + 1) % 3], al[0],
-           phi[0:3], acc5)
-    ur[0, 0] = acc5[0]
-    ur[0, 1] = acc5[1]
-    ur[0, 2] = acc5[2]
-    vr[0, 0] = acc5[3]
-    vr[0, 1] = acc5[4]
-    for k in range(1, nw):
+    coupled = pc.shape[1] + rc.shape[1] > 0
+    xs = np.empty(nm if coupled else 0)
+    vs = np.empty(nm if coupled else 0)
+    fs = np.empty(nm if coupled else 0)
+    accs = np.empty(nm if coupled else 0)
+    scratch = np.empty(cols.shape[0] if coupled else 0)
+    if coupled:
+        predict_d(q, fm, pc, rc, qp, vp)
+        k_first = 0
+    else:
+        _pass1(q, qd, fm, p11, p12, p21, p22, b0q, b0v, qp, vp, knots[0, slot[0]], knots[0, (slot[0] + 1) % 3], al[0],
+               phi[0:3], acc5)
+        ur[0, 0] = acc5[0]
+        ur[0, 1] = acc5[1]
+        ur[0, 2] = acc5[2]
+        vr[0, 0] = acc5[3]
+        vr[0, 1] = acc5[4]
+        k_first = 1
+    for k in range(k_first, nw):
         _pass1b(qp, vp, knots[k, slot[k]], knots[k, (slot[k] + 1) % 3], al[k], phi[3 * k:3 * k + 3], acc5)
         ur[k, 0] = acc5[0]
         ur[k, 1] = acc5[1]
@@ -1055,6 +1152,27 @@ def advance(
                         Hq[i, j] = Hwq[i, j] + gqa
                         Hv[i, j] = Hwv[i, j] + gva
                 Fk = F[k]
+                if nrq:
+                    # the residual flexibility: displacement -R F at the contact, and over the
+                    # step (the force linear in it, as the first-order hold has it) the
+                    # material velocity -R (F - F_n) / dt
+                    i0 = knot_idx[k] % nrq
+                    i1 = (knot_idx[k] + 1) % nrq
+                    for i in range(3):
+                        for j in range(3):
+                            r0 = rq_tab[i0, i, j]
+                            r1 = rq_tab[i1, i, j]
+                            Rk[k, i, j] = r0 + a * (r1 - r0)
+                            Rs[k, i, j] = (r1 - r0) / knot_m
+                            Hq[i, j] += Rk[k, i, j]
+                            Hv[i, j] += Rk[k, i, j] / dt
+                    for i in range(3):
+                        acc = 0.0
+                        for j in range(3):
+                            acc += Rk[k, i, j] * Fk[j]
+                        wp[i] -= acc / dt
+                for i in range(3):
+                    Fn[k, i] = Fk[i]
                 for i in range(3):  # start from the force extrapolated from the last two steps
                     fo = Fk[i]
                     Fk[i] = 3.0 * fo - 3.0 * Fprev[k, i] + Fprev2[k, i]
@@ -1094,19 +1212,30 @@ def advance(
                                     joints, pws, pwp, pnear, coh, ramp_m)
                     al_next[k] = (s_arc[k] - knot_idx[k] * knot_m) / knot_m
                 k1 = 1 if nw > 1 else 0
-                if energy[11] > 0.0:
+                if energy[11] > 0.0 and coupled:
+                    _energy_rates_d(qp, vp, pc, rc, knots, slot_now, al, F, res, cols, dmat, phi, xs, vs, fs, accs,
+                                    scratch)
+                elif energy[11] > 0.0:
                     _energy_rates(qp, vp, b1q, b1v, two_zw, knots[0, slot_now[0]], knots[0, (slot_now[0] + 1) % 3], al[0],
                                   knots[k1, slot_now[k1]], knots[k1, (slot_now[k1] + 1) % 3], al[k1] if nw > 1 else 0.0,
                                   F, res)
                 else:
                     for i in range(3, 10):
                         res[i] = 0.0
-                _fused(qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, sensor_shape,
-                       knots[0, slot_now[0]], knots[0, (slot_now[0] + 1) % 3], al[0],
-                       knots[k1, slot_now[k1]], knots[k1, (slot_now[k1] + 1) % 3], al[k1] if nw > 1 else 0.0,
-                       knots[0, slot[0]], knots[0, (slot[0] + 1) % 3], al_next[0],
-                       knots[k1, slot[k1]], knots[k1, (slot[k1] + 1) % 3], al_next[k1] if nw > 1 else 0.0,
-                       F, res)
+                if coupled:
+                    fused_d(qp, vp, pc, rc, sensor_shape,
+                            knots[0, slot_now[0]], knots[0, (slot_now[0] + 1) % 3], al[0],
+                            knots[k1, slot_now[k1]], knots[k1, (slot_now[k1] + 1) % 3], al[k1] if nw > 1 else 0.0,
+                            knots[0, slot[0]], knots[0, (slot[0] + 1) % 3], al_next[0],
+                            knots[k1, slot[k1]], knots[k1, (slot[k1] + 1) % 3], al_next[k1] if nw > 1 else 0.0,
+                            F, res, fs)
+                else:
+                    _fused(qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, sensor_shape,
+                           knots[0, slot_now[0]], knots[0, (slot_now[0] + 1) % 3], al[0],
+                           knots[k1, slot_now[k1]], knots[k1, (slot_now[k1] + 1) % 3], al[k1] if nw > 1 else 0.0,
+                           knots[0, slot[0]], knots[0, (slot[0] + 1) % 3], al_next[0],
+                           knots[k1, slot[k1]], knots[k1, (slot[k1] + 1) % 3], al_next[k1] if nw > 1 else 0.0,
+                           F, res)
                 for k in range(nw if npm else 0):
                     for b in range(3):
                         ib = 3 * k + b
@@ -1144,7 +1273,14 @@ def advance(
                     for c in range(3):
                         for m in range(nm):
                             phi[3 * k + c, m] = A[c, m] + al[k] * (B[c, m] - A[c, m])
-                dtrack = _update_sensor(phi, F, qp, vp, b1q, b1v, two_zw, omega2, sensor_shape, fm, q, qd, out_rail, o)
+                if coupled:
+                    end_states_d(phi, F, qp, vp, pc, rc, q, qd, fm, accs)
+                    for c in range(3):
+                        out_rail[o, c] = np.dot(sensor_shape[c], accs)
+                    dtrack = damping_power_d(cols, dmat, qd, scratch) if energy[11] > 0.0 else 0.0
+                else:
+                    dtrack = _update_sensor(phi, F, qp, vp, b1q, b1v, two_zw, omega2, sensor_shape, fm, q, qd, out_rail,
+                                            o)
                 for k in range(nw):
                     A = knots[k, slot_now[k]]
                     B = knots[k, (slot_now[k] + 1) % 3]
@@ -1187,8 +1323,25 @@ def advance(
             d_w = 0.0
             d_creep = 0.0
             for k in range(nw if energy[11] > 0.0 else 0):
-                slipx = energy[4 + k] - vrc[k, 0]
-                slipy = energy[6 + k] - vrc[k, 1] + v * psi[k, step]
+                # the residual flexibility: its material rate at the contact, -R dF/dt (the
+                # creep slips over it), and the power its change along the rail (R') puts in:
+                # the Hertz spring sees the surface's whole rate (-v R'F in z), the creep only
+                # the material one, and 1/2 F^T R F is stored, so the cross terms of z with
+                # x, y cancel and p = v/2 (F_t^T R'_tt F_t - R'_zz F_z^2)
+                rvx = 0.0
+                rvy = 0.0
+                par = 0.0
+                for j in range(3 if nrq else 0):
+                    rvx -= Rk[k, 0, j] * (F[k, j] - Fn[k, j]) / dt
+                    rvy -= Rk[k, 1, j] * (F[k, j] - Fn[k, j]) / dt
+                if nrq:
+                    for i in range(2):
+                        for j in range(2):
+                            par += 0.5 * v * F[k, i] * Rs[k, i, j] * F[k, j]
+                    par -= 0.5 * v * Rs[k, 2, 2] * F[k, 2] * F[k, 2]
+                slipx = energy[4 + k] - vrc[k, 0] - rvx
+                slipy = energy[6 + k] - vrc[k, 1] - rvy + v * psi[k, step]
+                p_in += par
                 d_creep -= F[k, 0] * slipx + F[k, 1] * slipy
                 pz = 0.0
                 for j in range(nd):

@@ -13,7 +13,8 @@ damper at the mode's frequency. The off-diagonal (non-proportional) coupling is
 dropped in :func:`modal_receptance`; the basis also keeps the whole modal damping
 matrix and the residual static flexibility of the modes above ``modal_fmax_hz`` at the
 rail, from which :mod:`solver_bridge.damped_modes` gives the damped (complex) modes and
-a receptance within about 1 dB of the direct solve (bench/modal_track.py).
+a receptance within about 1 dB of the direct solve (bench/modal_track.py); the rolling
+kernel steps those with ``simulation.coupled_damping`` (:mod:`solver_bridge.damped_kernel`).
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.signal import find_peaks
 
-from solver_bridge.damped_modes import DampedModes, damped_modes, damped_point_receptance, damped_receptance
+from solver_bridge.damped_modes import DampedModes, damped_modes, damped_receptance
 from solver_bridge.track_modal import ModalTrack
 
 
@@ -54,42 +54,78 @@ def _bands(f: np.ndarray, h: np.ndarray) -> np.ndarray:
                      for c in CENTRES])
 
 
-def test_damped_track_with_residual_matches_the_direct_solve_at_the_rail_head():
-    """The default track's kept modes, damped as the dampers damp them, plus the static
-    flexibility of the modes above 12 kHz: the vertical point receptance over the sensor
-    sleeper within 1 dB of the direct solve per 1/3-octave band (100 Hz - 6.3 kHz), the
-    rail sensor's view of a load half a span before and after it and the lateral point
-    receptance within 1.5 dB (measured: 0.5, 0.5, 1.2 and 1.0 dB; bench/modal_track.py),
-    every vertical direct-solve peak of 3 dB prominence within 2 %. (The diagonal damping
-    the kernel steps today is 6.4, 3.0, 3.8 and 3.7 dB off.)"""
+def _kernel_receptance(run, load_shape: np.ndarray, read_shape: np.ndarray, d: int, f: np.ndarray,
+                       n_steps: int = 16384) -> np.ndarray:
+    """Receptance (m/N) of the rolling kernel's own damped track, direction d: a unit
+    impulse on the rail through :func:`solver_bridge.damped_kernel.fused_d` (the pass
+    every rolling step makes), the acceleration it reads at ``read_shape`` transformed
+    (the impulse as the first-order hold sees it: a triangle over two steps)."""
+    from solver_bridge.damped_kernel import fused_d
+
+    nc = load_shape.shape[1]
+    qp, vp, fc = np.zeros(nc), np.zeros(nc), np.zeros(nc)
+    zero = np.zeros_like(load_shape)
+    F, res, acc = np.zeros((2, 3)), np.zeros(20), np.zeros(n_steps)
+    for s in range(n_steps):
+        F[0, d] = -1.0 / run.dt if s == 0 else 0.0  # the kernel's F acts on the wheel: -F on the rail
+        fused_d(qp, vp, run.pc, run.rc, read_shape, load_shape, load_shape, 0.0, zero, zero, 0.0, load_shape,
+                load_shape, 0.0, zero, zero, 0.0, F, res, fc)
+        acc[s] = res[d]
+    t = np.arange(n_steps) * run.dt
+    a = np.exp(-2j * np.pi * np.outer(f, t)) @ acc * run.dt / np.sinc(f * run.dt) ** 2
+    return a / -(2 * np.pi * f) ** 2
+
+
+def test_the_rolling_kernels_damped_track_matches_the_direct_solve_at_the_rail_head():
+    """With ``coupled_damping`` the rolling kernel steps the damped modes, and the modes
+    above 12 kHz sit at the contact as a static compliance: its point receptance at the
+    rail head over the sensor sleeper, stepped by the kernel's own pass, against the
+    direct solve the hammer calibration uses, per 1/3-octave band 100 Hz - 6.3 kHz -
+    vertical within 1 dB (measured 0.7), the rail sensor's view of a load half a span
+    before it within 1 dB (0.5), lateral within 1.5 dB (1.2, 2 kHz), longitudinal
+    within 3 dB (2.6 at 160 Hz: the sleeper modes the rail-share rule drops; 1.3 with
+    keep_all_below_hz = 400) - and every vertical direct-solve peak of 3 dB prominence
+    within 2 %. (The diagonal damping the kernel steps by default is 6.4, 3.0, 3.7 and
+    3.5 dB off; bench/modal_track.py.)"""
+    import dataclasses
+
+    from solver_bridge.damped_modes import residual_receptance
     from solver_bridge.frf import point_receptance
-    from solver_bridge.track_modal import modal_track
-    from solver_bridge.track_model import assemble
+    from solver_bridge.rolling import RollingRun
+    from solver_bridge.track_modal import node_point_shape
     from twin.config import load_config
 
     cfg = load_config(None)
-    model = assemble(cfg.track)
-    tr = modal_track(model, cfg.simulation.modal_fmax_hz, cfg.simulation.rail_share_min)
+    inp = cfg.rolling_inputs()
+    run = RollingRun(dataclasses.replace(inp, simulation=dataclasses.replace(inp.simulation, coupled_damping=True,
+                                                                              settle_s=0.0)))
+    tr, model = run.track, run.model
     assert tr.residual is not None and tr.residual.shape[0] == model.mesh.n_rail_nodes  # joints' twin nodes too
-    dm = damped_modes(tr)
+    assert run.q.size == 2 * run.pc.shape[1] + run.rc.shape[1] > 1.9 * tr.n_modes
     f = np.geomspace(CENTRES[0] * 2 ** (-1 / 6), CENTRES[-1] * 2 ** (1 / 6), 24 * CENTRES.size)
     node = int(model.mesh.rail_node_at_sleeper[cfg.track.layout.sensor_sleeper - 1])
     half = cfg.track.mesh.rail_elements_per_span // 2
-    for a, where, d, tol in ((node, "head", 2, 1.0), (node - half, "head", 2, 1.5), (node + half, "head", 2, 1.5),
-                             (node, "gauge", 1, 1.5)):
-        e = np.zeros(3)
-        e[d] = 1.0
-        off = model.rail_point_offset(where)
+    off = model.rail_point_offset("head")
+    # the kernel's residual table at the sensor's arc is the basis's residual there (the
+    # patch averages it over +-a; the rail's ends of a 16 mm element barely differ)
+    arc = float(model.mesh.rail_arc_m[node])
+    i = int(round(arc / run.knot_m)) % run.rq_tab.shape[0]
+    point = [residual_receptance(tr, node, off, np.eye(3)[c], node, off, np.eye(3)[c]) for c in range(3)]
+    assert np.allclose(np.diag(run.rq_tab[i]), point, rtol=0.05), (np.diag(run.rq_tab[i]), point)
+    for a, d, tol in ((node, 2, 1.0), (node - half, 2, 1.0), (node, 1, 1.5), (node, 0, 3.0)):
+        e = np.eye(3)[d]
+        kernel = _kernel_receptance(run, run.kernel_shape(node_point_shape(tr, a, off)),
+                                    run.kernel_shape(node_point_shape(tr, node, off)), d, f)
+        kernel = kernel + (residual_receptance(tr, a, off, e, node, off, e) if a == node else 0.0)
         direct = point_receptance(model, model.point_vector(a, off, e), model.point_vector(node, off, e), f)
-        modal = damped_point_receptance(tr, dm, a, off, e, node, off, e, f)
-        err = _bands(f, modal) - _bands(f, direct)
-        assert np.max(np.abs(err)) <= tol, (a, where, np.round(err, 1))
-        if d == 2:
+        err = _bands(f, kernel) - _bands(f, direct)
+        assert np.max(np.abs(err)) <= tol, (a, d, np.round(err, 1))
+        if d == 2 and a == node:
             ip, _ = find_peaks(20 * np.log10(np.abs(direct)), prominence=3.0)
-            im, _ = find_peaks(20 * np.log10(np.abs(modal)), prominence=1.0)
+            im, _ = find_peaks(20 * np.log10(np.abs(kernel)), prominence=1.0)
             assert ip.size >= 3
             for i in ip:
-                assert np.min(np.abs(f[im] / f[i] - 1)) <= 0.02, (where, f[i])
+                assert np.min(np.abs(f[im] / f[i] - 1)) <= 0.02, f[i]
 
 
 def test_real_blocks_carry_the_damped_modes_exactly():

@@ -16,6 +16,7 @@ import pytest
 from scipy.signal import coherence, find_peaks, welch
 
 from solver_bridge.rolling import RollingRun, simulate
+from solver_bridge.schema import ParameterError
 from twin.config import load_config
 
 FS = 51200.0
@@ -173,6 +174,28 @@ def test_energy_balance_closes():
     assert abs(resid) < 0.01 * e_in
     # and against the vibration alone (input minus the steady creep work)
     assert abs(resid) < 0.05 * abs(run.stored_energy() - e0) + 1e-6
+
+
+def test_energy_balance_closes_with_the_damped_modes():
+    """The damped modes' kernel and the residual flexibility at the contact keep the
+    account: the track's damping in the kept modes' own coordinates, the residual's
+    stored energy, its material rate under the creep and its change along the rail."""
+    run = RollingRun(_cfg(simulation={"coupled_damping": True}).rolling_inputs(), energy=True)
+    assert run.rq_tab.shape[0] > 0
+    e0 = run.stored_energy()
+    run.energy[0:2] = 0.0
+    for _ in run.blocks(0.03):
+        pass
+    e_in, e_out = run.energy[0], run.energy[1]
+    resid = e_in - e_out - (run.stored_energy() - e0)
+    assert e_in > 0
+    assert abs(resid) < 0.01 * e_in
+    assert abs(resid) < 0.05 * abs(run.stored_energy() - e0) + 1e-6
+
+
+def test_the_damped_modes_need_every_mode_exact():
+    with pytest.raises(ParameterError, match="coupled_damping"):
+        RollingRun(_cfg(simulation={"coupled_damping": True, "lump_above_hz": 2000.0}).rolling_inputs())
 
 
 def test_halving_the_step_changes_force_spectra_by_less_than_1_db():

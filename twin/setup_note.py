@@ -28,8 +28,21 @@ def setup_message(cfg: RigConfig) -> str:
     """One line: what the set-up before the first sample will do."""
     from solver_bridge.modes import cache_dir
 
+    damped = ""
+    if cfg.simulation.coupled_damping and not _damped_cached(cfg):
+        damped = " and its damped modes (once, about half a minute more)"
     if basis_cached(cfg):
-        return "loading the track's modal basis from the cache and compiling the kernel (usually under 30 s)"
+        return ("loading the track's modal basis from the cache" + (f", building{damped}," if damped else "")
+                + " and compiling the kernel (usually under 30 s)")
     minutes = BUILD_MINUTES_FLEXIBLE_WEB if cfg.track.rail.flexible_web else BUILD_MINUTES
-    return (f"building the track's modal basis (once for this track, about {minutes} minutes; "
+    return (f"building the track's modal basis{damped} (once for this track, about {minutes} minutes; "
             f"cached in {cache_dir()})")
+
+
+def _damped_cached(cfg: RigConfig) -> bool:
+    from solver_bridge.damped_modes import damped_cache_path
+    from solver_bridge.track_modal import basis_path
+
+    sim = cfg.simulation
+    return damped_cache_path(basis_path(cfg.track, sim.modal_fmax_hz, sim.rail_share_min,
+                                        sim.keep_all_below_hz)).exists()
