@@ -22,8 +22,8 @@ a 2 x 2 block per pair with A = [[sigma, omega], [-omega, sigma]], B = diag(1, -
 Every matrix of a pair has two free numbers (T and A commute with the rotation; G0,
 G1 and A G1 with B folded in are [[a, b], [b, -a]]), so ``pc`` (10, n_pairs) holds t0,
 t1 (T = [[t0, t1], [-t1, t0]]), G0 (a, b), G1 (a, b), sigma, omega and A G1 (a, b):
-less than half the table of general blocks, which is what keeps the pass in cache.
-A real pole is one column: ``rc`` (6, n_real) t, g0, g1, lambda, lambda g1 and
+less than half the table of general blocks (the pass's speed, though, is set by
+its loops vectorising: see :func:`_pairs_end`). A real pole is one column: ``rc`` (6, n_real) t, g0, g1, lambda, lambda g1 and
 lambda s (s its residue's sign). These functions mirror
 :func:`solver_bridge.time_kernel._fused` and its siblings for the diagonal track;
 :mod:`solver_bridge.rolling` builds the arrays (:func:`pair_tables`).
@@ -250,8 +250,9 @@ def fused_d(qp, vp, pc, rc, sensor, a0, b0, al0, a1, b1, al1, c0, d0, be0, c1, d
     """:func:`solver_bridge.time_kernel._fused` for the damped modes: end step n (states,
     the rail sensor's acceleration) and predict step n + 1 with the next contact
     points' displacements and velocities. res as there; fc (n_columns) is scratch for
-    the columns' forces. The pairs go through
-    :func:`_column_forces`, :func:`_pairs_end` and :func:`_pairs_read`, the few real poles through the loop here."""
+    the columns' forces. The pairs go through :func:`_column_forces`,
+    :func:`_pairs_end` and :func:`_pairs_read`, the few real poles through the loop
+    here."""
     npr = pc.shape[1]
     nc = qp.size
     XP, XR, YP, YR = qp[:npr], qp[npr:2 * npr], vp[:npr], vp[npr:2 * npr]

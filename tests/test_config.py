@@ -88,6 +88,8 @@ def test_toml_round_trip(tmp_path):
         ("[track.mesh]\nsleeper_elements = 7\n", "track.mesh.sleeper_elements"),
         ('[track.rail]\narea_m2 = "big"\n', "track.rail.area_m2"),
         ("[track.sleeper]\nheight_m = nan\n", "track.sleeper.height_m"),
+        ("[simulation]\ncoupled_damping = true\nlump_above_hz = 2000.0\n", "simulation.coupled_damping"),
+        ("[simulation]\ncoupled_damping = 1\n", "simulation.coupled_damping"),
     ],
 )
 def test_bad_field_is_named(tmp_path, text, field):
