@@ -162,18 +162,23 @@ def test_wheel_modes_in_the_wheel_not_the_axle_box(nominal):
     assert diff == pytest.approx(-20 * np.log10(ratio), abs=0.5), (diff, f_p2, ratio)
 
 
-def test_energy_balance_closes():
-    run = RollingRun(_cfg().rolling_inputs(), energy=True)
+def _energy_account(run: RollingRun, duration_s: float) -> tuple[float, float, float]:
+    """(energy in, unexplained rest, change of the stored energy), J, over ``duration_s``."""
     e0 = run.stored_energy()
     run.energy[0:2] = 0.0
-    for _ in run.blocks(0.15):
+    for _ in run.blocks(duration_s):
         pass
     e_in, e_out = run.energy[0], run.energy[1]
-    resid = e_in - e_out - (run.stored_energy() - e0)
+    stored = run.stored_energy() - e0
+    return e_in, e_in - e_out - stored, stored
+
+
+def test_energy_balance_closes():
+    e_in, resid, stored = _energy_account(RollingRun(_cfg().rolling_inputs(), energy=True), 0.15)
     assert e_in > 0
     assert abs(resid) < 0.01 * e_in
     # and against the vibration alone (input minus the steady creep work)
-    assert abs(resid) < 0.05 * abs(run.stored_energy() - e0) + 1e-6
+    assert abs(resid) < 0.05 * abs(stored) + 1e-6
 
 
 def test_energy_balance_closes_with_the_damped_modes():
@@ -182,15 +187,10 @@ def test_energy_balance_closes_with_the_damped_modes():
     stored energy, its material rate under the creep and its change along the rail."""
     run = RollingRun(_cfg(simulation={"coupled_damping": True}).rolling_inputs(), energy=True)
     assert run.rq_tab.shape[0] > 0
-    e0 = run.stored_energy()
-    run.energy[0:2] = 0.0
-    for _ in run.blocks(0.03):
-        pass
-    e_in, e_out = run.energy[0], run.energy[1]
-    resid = e_in - e_out - (run.stored_energy() - e0)
+    e_in, resid, stored = _energy_account(run, 0.03)
     assert e_in > 0
     assert abs(resid) < 0.01 * e_in
-    assert abs(resid) < 0.05 * abs(run.stored_energy() - e0) + 1e-6
+    assert abs(resid) < 0.05 * abs(stored) + 1e-6
 
 
 def test_the_damped_modes_need_every_mode_exact():

@@ -9,6 +9,8 @@ hang, and real-time factors are printed apart from that set-up.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from twin.config import RigConfig
 
 BUILD_MINUTES = 2
@@ -16,12 +18,16 @@ BUILD_MINUTES = 2
 BUILD_MINUTES_FLEXIBLE_WEB = 5
 
 
-def basis_cached(cfg: RigConfig) -> bool:
-    """Is the modal basis of this configuration's track on disk already?"""
+def _basis_path(cfg: RigConfig) -> Path:
     from solver_bridge.track_modal import basis_path
 
     sim = cfg.simulation
-    return basis_path(cfg.track, sim.modal_fmax_hz, sim.rail_share_min, sim.keep_all_below_hz).exists()
+    return basis_path(cfg.track, sim.modal_fmax_hz, sim.rail_share_min, sim.keep_all_below_hz)
+
+
+def basis_cached(cfg: RigConfig) -> bool:
+    """Is the modal basis of this configuration's track on disk already?"""
+    return _basis_path(cfg).exists()
 
 
 def setup_message(cfg: RigConfig) -> str:
@@ -41,8 +47,5 @@ def setup_message(cfg: RigConfig) -> str:
 
 def _damped_cached(cfg: RigConfig) -> bool:
     from solver_bridge.damped_modes import damped_cache_path
-    from solver_bridge.track_modal import basis_path
 
-    sim = cfg.simulation
-    return damped_cache_path(basis_path(cfg.track, sim.modal_fmax_hz, sim.rail_share_min,
-                                        sim.keep_all_below_hz)).exists()
+    return damped_cache_path(_basis_path(cfg)).exists()
