@@ -5,10 +5,10 @@ ring modes, and each of the 100 sleepers has its own). Two solvers:
 
 * :func:`craig_bampton_modes` (default): each sleeper, with its pads and fastening, is
   reduced to its six interface constraint modes at the rail node plus its
-  fixed-interface modes below ``2 * fmax`` (Craig-Bampton). The reduced problem
-  (rail DOFs + a few per sleeper) is solved densely (LAPACK divide and conquer), which
-  returns thousands of eigenpairs in well under a minute. Below fmax the error is far below 0.1 %
-  (tested against the full model).
+  fixed-interface modes below ``2 * fmax`` (Craig-Bampton); then the ring is cut at four
+  stations into arcs, each reduced the same way onto the cut (its modes below
+  ``3 * fmax``). The small coupled problem is solved densely (LAPACK divide and
+  conquer). Below fmax the frequencies are within 0.05 % (tested against the full model).
 * :func:`eigen_slices`: the full model by shift-invert Lanczos (ARPACK) over
   consecutive spectrum slices: each slice holds every eigenvalue within its reach.
   Exact but slow for thousands of modes; the reference the reduction is tested on.
@@ -34,7 +34,7 @@ from solver_bridge.schema import to_mapping
 from solver_bridge.track_model import ALL_PARTS, STEEL_PARTS, TrackModel
 from solver_bridge.track_parameters import TrackParameters
 
-MODEL_VERSION = "ring-timoshenko-web-2"
+MODEL_VERSION = "ring-timoshenko-web-3"  # 3: two-level reduction (arcs of the ring)
 _SLICE_K = 320
 
 
@@ -86,15 +86,92 @@ def eigen_slices(model: TrackModel, fmax_hz: float, k: int = _SLICE_K) -> tuple[
     return lam[sel][order], phi[:, sel][:, order]
 
 
+SECTIONS = 4  # the ring cut into this many arcs for the second reduction level
+# the arcs keep their fixed-interface modes below this multiple of fmax: at 2 the modes
+# near fmax came out up to 0.13 % high on the default ring, at 3 within 0.035 %
+SECTION_CUTOFF_FACTOR = 3.0
+# and never below this (Hz): a low fmax leaves an arc too few modes for the ring's long
+# waves (0.33 % off at 1.5 kHz on a 40-sleeper ring with 3 * fmax alone)
+SECTION_CUTOFF_MIN_HZ = 20000.0
+
+
+def _sections_modes(
+    kr: "sp.csr_matrix", mr: "sp.csr_matrix", cut: NDArray[np.int64], lam_cut: float, lam_max: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """The second Craig-Bampton level: the sleeper-reduced ring (sparse ``kr``, ``mr``)
+    cut at the DOFs ``cut`` into arcs, each arc reduced to the cut's constraint modes plus
+    its fixed-interface modes below ``lam_cut``; the small coupled problem is solved densely.
+
+    Why: the one-level problem is dense in about 7,000 unknowns on the default ring (an
+    eigen-solve of minutes on two cores); the arcs are a quarter of that each, and their
+    modes with the cut's 24 DOF give a problem of about 4,000. Returns (omega^2, shapes in
+    the one-level coordinates), or None when the cut does not split the ring.
+    """
+    import scipy.linalg as sla
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    n = kr.shape[0]
+    b = np.unique(cut)
+    inner = np.setdiff1d(np.arange(n), b)
+    n_comp, label = connected_components((abs(kr) + abs(mr))[inner][:, inner], directed=False)
+    if n_comp < 2:
+        return None
+    kbb = kr[b][:, b].toarray()
+    mbb = mr[b][:, b].toarray()
+    arcs = []
+    for c in range(n_comp):
+        ic = inner[label == c]
+        kii = kr[ic][:, ic].toarray()
+        mii = mr[ic][:, ic].toarray()
+        kib = kr[ic][:, b].toarray()
+        mib = mr[ic][:, b].toarray()
+        psi = -np.linalg.solve(kii, kib)  # constraint modes: the arc follows its cut statically
+        lam_c, phi_c = sla.eigh(kii, mii, driver="gvd", overwrite_a=True, overwrite_b=True, check_finite=False)
+        phi_c = phi_c[:, lam_c < lam_cut]
+        kbb += kib.T @ psi
+        mpsi = mii @ psi + mib
+        mbb += psi.T @ mpsi + mib.T @ psi
+        arcs.append((ic, psi, phi_c, lam_c[lam_c < lam_cut], phi_c.T @ mpsi))
+    nb = b.size
+    n2 = nb + sum(a[3].size for a in arcs)
+    k2 = np.zeros((n2, n2))
+    m2 = np.zeros((n2, n2))
+    k2[:nb, :nb] = 0.5 * (kbb + kbb.T)
+    m2[:nb, :nb] = 0.5 * (mbb + mbb.T)
+    o = nb
+    for _ic, _psi, _phi, lam_c, mqb in arcs:
+        nq = lam_c.size
+        # fixed-interface modes are M-normalised and uncoupled in stiffness from the cut
+        k2[o:o + nq, o:o + nq] = np.diag(lam_c)
+        m2[o:o + nq, o:o + nq] = np.eye(nq)
+        m2[o:o + nq, :nb] = mqb
+        m2[:nb, o:o + nq] = mqb.T
+        o += nq
+    # divide and conquer on the whole (small) spectrum, low_memory or not: a value window
+    # (MRRR) took 2.5x as long here, and this problem is a third of the one-level one's size
+    lam, y = sla.eigh(k2, m2, driver="gvd", overwrite_a=True, overwrite_b=True, check_finite=False)
+    keep = lam <= lam_max
+    lam, y = lam[keep], y[:, keep]
+    q = np.empty((n, lam.size))
+    q[b] = y[:nb]
+    o = nb
+    for ic, psi, phi_c, lam_c, _ in arcs:
+        q[ic] = psi @ y[:nb] + phi_c @ y[o:o + lam_c.size]
+        o += lam_c.size
+    return lam, q
+
+
 def craig_bampton_modes(
     model: TrackModel, fmax_hz: float, cutoff_factor: float = 2.0, low_memory: bool = False
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """All eigenpairs below ``fmax_hz`` via Craig-Bampton reduction of the sleepers.
 
     Returns (omega^2 ascending, M-normalised shapes over the full model's DOFs).
-    ``low_memory`` computes only the wanted eigenvectors (MRRR on a value window) instead
-    of the whole spectrum by divide and conquer: slower, but it needs about half the
-    memory, which keeps a cold rolling run under 2 GB.
+    The ring is then cut into arcs for a second level (:func:`_sections_modes`); only a
+    ring the cut does not split is solved in one level, where ``low_memory`` computes
+    only the wanted eigenvectors (MRRR on a value window) instead of the whole spectrum by
+    divide and conquer: slower, but about half the memory.
     """
     import scipy.linalg as sla
     import scipy.sparse as sp
@@ -132,6 +209,18 @@ def craig_bampton_modes(
         rows.append(rr.ravel()); cols.append(cc.ravel()); vals.append(phi_s.ravel())
         n_col += nq
     T = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(model.ndof, n_col))
+    lam_max = (2 * np.pi * fmax_hz) ** 2
+    kr_s = (T.T @ K @ T).tocsr()
+    mr_s = (T.T @ M @ T).tocsr()
+    n_st = mesh.n_rail_nodes
+    cut = np.concatenate([DOF_PER_NODE * (int(round(k * n_st / SECTIONS)) + n_st * b) + np.arange(DOF_PER_NODE)
+                          for k in range(SECTIONS) for b in range(mesh.n_rail_beams)])
+    two = _sections_modes(kr_s, mr_s, cut, (2 * np.pi * max(SECTION_CUTOFF_FACTOR * fmax_hz, SECTION_CUTOFF_MIN_HZ)) ** 2,
+                           lam_max)
+    if two is not None:
+        lam, q = two
+        return lam, np.asarray(T @ q)
+    del kr_s, mr_s
     if low_memory:
         # Fortran order throughout, so LAPACK/BLAS work in place (no n^2 copies)
         from scipy.linalg.blas import dtrsm
@@ -151,7 +240,6 @@ def craig_bampton_modes(
         L = sla.cholesky(mr, lower=True, overwrite_a=True, check_finite=False)
         a = sla.solve_triangular(L, kr, lower=True, overwrite_b=True, check_finite=False)
         a = sla.solve_triangular(L, a.T, lower=True, overwrite_b=True, check_finite=False)
-    lam_max = (2 * np.pi * fmax_hz) ** 2
     if low_memory:
         # symmetric up to round-off; eigh reads the lower triangle only
         lam, y = sla.eigh(a, driver="evr", subset_by_value=(-np.inf, lam_max), overwrite_a=True, check_finite=False)
