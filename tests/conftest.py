@@ -28,7 +28,7 @@ def default_model():
 @pytest.fixture(scope="session")
 def _session_cache(tmp_path_factory):
     # one cache for the whole session: tests never see a user's cache, but the modal
-    # basis of the default track (about 2 minutes to build) is built once, not per test
+    # basis of the default track (about a minute to build) is built once, not per test
     return tmp_path_factory.mktemp("vtrack-cache")
 
 

@@ -116,7 +116,7 @@ def cmd_modes(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     cached = (cache_dir() / f"modes-{config_hash(cfg.track)}-{args.fmax:.0f}.json").exists() and not args.no_cache
     if not cached:
-        _log(f"modes: solving the track's eigenproblem to {args.fmax:g} Hz (about a minute at 10 kHz; cached in "
+        _log(f"modes: solving the track's eigenproblem to {args.fmax:g} Hz (about half a minute at 10 kHz; cached in "
              f"{cache_dir()} for the next time)")
     table = track_modes(_model(cfg), args.fmax, use_cache=not args.no_cache)
     _log(f"{len(table.frequencies_hz)} modes up to {args.fmax:g} Hz in {time.perf_counter() - t0:.1f} s")

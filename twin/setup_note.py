@@ -1,7 +1,7 @@
 """What a command's start-up is doing, in words for the user.
 
 The first rolling run of a track configuration builds its modal basis (the ring's modes
-to 12 kHz: about 2 minutes, once; cached by configuration hash in ``~/.cache/vtrack`` or
+to 12 kHz: about a minute, once; cached by configuration hash in ``~/.cache/vtrack`` or
 ``$VTRACK_CACHE``); later runs load it in about a second. A command that is about to
 start a run says which of the two it is, so a long silent start is not mistaken for a
 hang, and real-time factors are printed apart from that set-up.
@@ -13,9 +13,10 @@ from pathlib import Path
 
 from twin.config import RigConfig
 
-BUILD_MINUTES = 2
-# the rail as head and foot beams (flexible web) doubles the rail's DOFs: measured 296 s cold
-BUILD_MINUTES_FLEXIBLE_WEB = 5
+BUILD_MINUTES = 1
+# measured cold (2026-12-17, two-level modes): 54.5 s; the rail as head and foot beams
+# (flexible web) doubles the rail's DOFs: 108.6 s
+BUILD_MINUTES_FLEXIBLE_WEB = 2
 
 
 def _basis_path(cfg: RigConfig) -> Path:
@@ -41,7 +42,8 @@ def setup_message(cfg: RigConfig) -> str:
         return ("loading the track's modal basis from the cache" + (f", building{damped}," if damped else "")
                 + " and compiling the kernel (usually under 30 s)")
     minutes = BUILD_MINUTES_FLEXIBLE_WEB if cfg.track.rail.flexible_web else BUILD_MINUTES
-    return (f"building the track's modal basis{damped} (once for this track, about {minutes} minutes; "
+    when = "a minute" if minutes == 1 else f"{minutes} minutes"
+    return (f"building the track's modal basis{damped} (once for this track, about {when}; "
             f"cached in {cache_dir()})")
 
 
