@@ -42,10 +42,10 @@ def _loop_damped(n, qp, vp, pc, rc, sensor, kn, F, res, fc):
 
 
 @njit(fastmath=FM)
-def _loop_diagonal(n, qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, sensor, kn, F, res):
+def _loop_diagonal(n, qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, sensor, kn, F, res, fc):
     for _ in range(n):
         _fused(qp, vp, p11, p12, p21, p22, b0q, b0v, b1q, b1v, two_zw, omega2, sensor, kn[0], kn[1], 0.3, kn[2],
-               kn[3], 0.3, kn[0], kn[1], 0.4, kn[2], kn[3], 0.4, F, res)
+               kn[3], 0.3, kn[0], kn[1], 0.4, kn[2], kn[3], 0.4, F, res, fc)
 
 
 def main() -> None:
@@ -68,9 +68,10 @@ def main() -> None:
             calls[name] = (nc, lambda m, run=run, kn=kn, qp=qp, vp=vp, fc=fc: _loop_damped(
                 m, qp, vp, run.pc, run.rc, run.sensor_shape, kn, F, res, fc))
         else:
-            calls[name] = (nc, lambda m, run=run, kn=kn, qp=qp, vp=vp: _loop_diagonal(
+            fc = np.zeros(nc)
+            calls[name] = (nc, lambda m, run=run, kn=kn, qp=qp, vp=vp, fc=fc: _loop_diagonal(
                 m, qp, vp, run.p11, run.p12, run.p21, run.p22, run.b0q, run.b0v, run.b1q, run.b1v, run.two_zw,
-                run.omega2, run.sensor_shape, kn, F, res))
+                run.omega2, run.sensor_shape, kn, F, res, fc))
     # compile and warm up both, then interleave the timed rounds: the first loop timed on a
     # cold process ran 1.6x slower than the same loop timed after another
     for _, call in calls.values():
