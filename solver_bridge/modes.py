@@ -163,13 +163,14 @@ def _sections_modes(
 
 
 def craig_bampton_modes(
-    model: TrackModel, fmax_hz: float, cutoff_factor: float = 2.0, low_memory: bool = False
+    model: TrackModel, fmax_hz: float, cutoff_factor: float = 2.0, low_memory: bool = False, sections: int = SECTIONS
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """All eigenpairs below ``fmax_hz`` via Craig-Bampton reduction of the sleepers.
 
     Returns (omega^2 ascending, M-normalised shapes over the full model's DOFs).
-    The ring is then cut into arcs for a second level (:func:`_sections_modes`); only a
-    ring the cut does not split is solved in one level, where ``low_memory`` computes
+    The ring is then cut at ``sections`` stations into arcs for a second level
+    (:func:`_sections_modes`); with ``sections`` < 2, or a ring the cut does not split,
+    it is solved in one level, where ``low_memory`` computes
     only the wanted eigenvectors (MRRR on a value window) instead of the whole spectrum by
     divide and conquer: slower, but about half the memory.
     """
@@ -213,10 +214,10 @@ def craig_bampton_modes(
     kr_s = (T.T @ K @ T).tocsr()
     mr_s = (T.T @ M @ T).tocsr()
     n_st = mesh.n_rail_nodes
-    cut = np.concatenate([DOF_PER_NODE * (int(round(k * n_st / SECTIONS)) + n_st * b) + np.arange(DOF_PER_NODE)
-                          for k in range(SECTIONS) for b in range(mesh.n_rail_beams)])
-    two = _sections_modes(kr_s, mr_s, cut, (2 * np.pi * max(SECTION_CUTOFF_FACTOR * fmax_hz, SECTION_CUTOFF_MIN_HZ)) ** 2,
-                           lam_max)
+    cut = np.concatenate([DOF_PER_NODE * (int(round(k * n_st / sections)) + n_st * b) + np.arange(DOF_PER_NODE)
+                          for k in range(sections) for b in range(mesh.n_rail_beams)])
+    lam_arcs = (2 * np.pi * max(SECTION_CUTOFF_FACTOR * fmax_hz, SECTION_CUTOFF_MIN_HZ)) ** 2
+    two = None if sections < 2 else _sections_modes(kr_s, mr_s, cut, lam_arcs, lam_max)
     if two is not None:
         lam, q = two
         return lam, np.asarray(T @ q)

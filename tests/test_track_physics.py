@@ -135,7 +135,7 @@ def test_joints_break_the_ring_comb(default_model):
     assert np.max(np.abs(np.log(r1 / r2))) > 0.05
 
 
-def test_low_memory_mode_solver_gives_the_same_modes():
+def test_low_memory_and_two_level_mode_solvers_give_the_same_modes():
     from dataclasses import replace
 
     from solver_bridge.modes import craig_bampton_modes
@@ -144,12 +144,18 @@ def test_low_memory_mode_solver_gives_the_same_modes():
 
     p = TrackParameters()
     model = assemble(replace(p, mesh=replace(p.mesh, rail_elements_per_span=2, sleeper_elements=4)))
-    l1, p1 = craig_bampton_modes(model, 3000.0)
-    l2, p2 = craig_bampton_modes(model, 3000.0, low_memory=True)
+    # sections=1: the one-level solve, by divide and conquer and on a value window
+    l1, p1 = craig_bampton_modes(model, 3000.0, sections=1)
+    l2, p2 = craig_bampton_modes(model, 3000.0, low_memory=True, sections=1)
     assert l1.size == l2.size > 100
     assert np.allclose(np.sqrt(l2), np.sqrt(l1), rtol=1e-8)
     M = model.mass()
     assert np.allclose(p2.T @ (M @ p2), np.eye(l2.size), atol=1e-9)
+    # the default, two levels (the ring cut into arcs): the same modes, M-orthonormal too
+    l3, p3 = craig_bampton_modes(model, 3000.0)
+    assert l3.size == l1.size
+    assert np.max(np.abs(np.sqrt(l3 / l1) - 1)) < 5e-4
+    assert np.allclose(p3.T @ (M @ p3), np.eye(l3.size), atol=1e-8)
 
 
 def test_split_rail_partitions_the_section_and_its_flanges_give_the_warping():
