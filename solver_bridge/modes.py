@@ -221,20 +221,19 @@ def craig_bampton_modes(
     if two is not None:
         lam, q = two
         return lam, np.asarray(T @ q)
-    del kr_s, mr_s
     if low_memory:
         # Fortran order throughout, so LAPACK/BLAS work in place (no n^2 copies)
         from scipy.linalg.blas import dtrsm
 
-        mr = (T.T @ M @ T).toarray(order="F")
+        mr = mr_s.toarray(order="F")
         L = sla.cholesky(mr, lower=True, overwrite_a=True, check_finite=False)
         del mr
-        a = (T.T @ K @ T).toarray(order="F")
+        a = kr_s.toarray(order="F")
         a = dtrsm(1.0, L, a, side=0, lower=1, trans_a=0, overwrite_b=1)  # L^-1 K
         a = dtrsm(1.0, L, a, side=1, lower=1, trans_a=1, overwrite_b=1)  # (L^-1 K) L^-T
     else:
-        kr = (T.T @ K @ T).toarray()
-        mr = (T.T @ M @ T).toarray()
+        kr = kr_s.toarray()
+        mr = mr_s.toarray()
         kr = 0.5 * (kr + kr.T)
         mr = 0.5 * (mr + mr.T)
         # standard form with the Cholesky factor of M
