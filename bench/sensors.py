@@ -130,22 +130,35 @@ def main() -> None:
     per = _per_sample(sig)
     quiet = {k: (np.zeros_like(v) if v.dtype.kind == "f" and v.ndim == 2 else v) for k, v in per.items()}
     w = cfg.wheel
+    from sensors.dynamometer import axle_model
+
+    point = axle_model(w)  # the filter's design point: the twin's own wheel
+    hz = point.axle_hz
     variants = [("design point", {}),
-                ("f_axle x0.98", {"comp_axle_bending_hz": 0.98 * w.axle_bending_hz, "comp_axle_lateral_hz": 0.98 * w.axle_lateral_hz}),
-                ("f_axle x1.02", {"comp_axle_bending_hz": 1.02 * w.axle_bending_hz, "comp_axle_lateral_hz": 1.02 * w.axle_lateral_hz}),
+                ("f_axle x0.98", {"comp_axle_bending_hz": 0.98 * hz[0], "comp_axle_lateral_hz": 0.98 * hz[1]}),
+                ("f_axle x1.02", {"comp_axle_bending_hz": 1.02 * hz[0], "comp_axle_lateral_hz": 1.02 * hz[1]}),
                 ("damping 0.01", {"comp_axle_damping_ratio": 0.01}),
                 ("damping 0.04", {"comp_axle_damping_ratio": 0.04})]
+    if point.modes:
+        variants += [("f_modes x0.98", {"comp_wheel_mode_scale": 0.98}), ("f_modes x1.02", {"comp_wheel_mode_scale": 1.02}),
+                     ("rigid-wheel filter", {"comp_wheel_modes": False})]
     truth = {ax: band_levels(sig["w1_contact_force"][:, ax], fs) for ax in range(3)}
     lines = ["## Virtual instruments (issues 4, 18)", "",
              f"Command: `{command}` ({duration:g} s nominal run, `vtrack simulate --duration {duration:g}`) on "
              f"{platform.machine()}, one core, Python {platform.python_version()}. Band levels: Welch PSD at 5 Hz "
              "resolution summed over base-ten 1/3-octave bands; differences in dB, wheel 1. Filter at its design point: "
-             f"mass {w.wheel_mass_kg:g} kg, axle {w.axle_bending_hz:g} Hz (x, z) / {w.axle_lateral_hz:g} Hz (y), "
-             f"damping {w.axle_bending_damping_ratio:g} (the twin's own wheel model); `n`: the true force is less than "
-             "10 dB above the compensated channel's noise floor in that band.", ""]
+             f"the twin's own wheel model (`axle_model`): mass {point.mass_below_kg:g} kg, axle {hz[0]:.0f} / {hz[1]:.0f} / "
+             f"{hz[2]:.0f} Hz (x / y / z, the wheel on its axle against a clamped box), damping {point.damping_ratio:.3g}; "
+             + (", ".join(f"hub-riding mode {m.mass_kg:g} kg at {m.frequency_hz:.0f} Hz on a clamped hub, along "
+                          f"({m.direction[0]:.2f}, {m.direction[1]:.2f}, {m.direction[2]:.2f})" for m in point.modes)
+                if point.modes else "a rigid wheel")
+             + ". Off it: the axle's frequencies or damping as a modal test might give them, the hub modes' frequencies "
+             "scaled, and the rigid-wheel filter of before; `n`: the true force is less than 10 dB above the compensated "
+             "channel's noise floor in that band.", ""]
     head = "| | " + " | ".join(NOMINAL) + " |"
     sep = "|---|" + "---|" * len(NOMINAL)
     summary: dict = {}
+    noisy_at: dict = {}
     raw = {}
     for rate in (25600.0, 51200.0):
         _, qb = _run(_with(cfg, rate, compensation=True), quiet)
@@ -154,6 +167,7 @@ def main() -> None:
         floor = {ax: band_levels(qb["wheel1/dynamometer_compensated"].values[:, ax], rate_out) for ax in range(3)}
         raw[rate] = {ax: band_levels(rb["wheel1/dynamometer"].values[:, ax], rate_out) - truth[ax] for ax in range(3)}
         noisy = {ax: truth[ax] < floor[ax] + 10.0 for ax in range(3)}
+        noisy_at[rate] = noisy
         lines += [f"### Compensated minus true contact force, {rate / 1000:g} kHz DAQ", "", head, sep]
         delay = None
         for label, over in variants:
@@ -186,23 +200,45 @@ def main() -> None:
     off = {label: max(summary[(r, label, ax)][0] for r in (25600.0, 51200.0) for ax in range(3)) for label, _ in variants[1:]}
     broken = [f"{label}: {'XYZ'[ax]} {', '.join(summary[(r, label, ax)][1])} Hz at {r / 1000:g} kHz"
               for label, _ in variants[1:] for r in (25600.0, 51200.0) for ax in range(3) if summary[(r, label, ax)][1]]
+    from sensors.dynamometer import HUB_MODE_REGULARISATION, hub_mode_matrix
+
+    nlist = "; ".join(f"{r / 1000:g} kHz: " + ", ".join(f"{'XYZ'[ax]} from {NOMINAL[int(np.argmax(noisy_at[r][ax]))]}"
+                                                         for ax in range(3) if noisy_at[r][ax].any())
+                      for r in (25600.0, 51200.0))
+    null = ""
+    if point.modes:
+        fg = np.linspace(500.0, 10000.0, 9501)
+        sc = 1.0 / np.sqrt([m.stiffness_n_per_m for m in point.modes])
+        smin = np.array([np.linalg.svd(hub_mode_matrix(point.modes, 2j * np.pi * f) * np.outer(sc, sc),
+                                       compute_uv=False).min() for f in fg])
+        given = fg[smin < HUB_MODE_REGULARISATION]
+        null = (f"- The hub-riding modes: the filter inverts their equations with the contact force eliminated "
+                f"(`hub_mode_matrix`); where two modes' reactions on the hub cancel, the contact force along one direction "
+                f"does not reach the axle at all: on this wheel at {fg[np.argmin(smin)]:.0f} Hz "
+                f"({20 * np.log10(smin.min()):.0f} dB of its static share). The filter gives that direction up where it "
+                f"falls under {20 * np.log10(HUB_MODE_REGULARISATION):.0f} dB"
+                + (f" ({given.min():.0f}-{given.max():.0f} Hz)" if given.size else "")
+                + ": nothing built on the dynamometer and the box can recover it there, and the exact inverse would "
+                "amplify the noise floor without bound. The rigid-wheel filter (last rows) misses the rim's inertia at the "
+                "1ND mode by up to 17 dB in Y.")
     lines += ["### Reading the compensation tables", "",
               f"- At its design point the compensated force is within {design:.1f} dB of the contact force in every band "
-              "where it clears its noise floor, at both rates, the wheel-on-box resonances included (1404 Hz in X and Z, "
-              "in the 1.25k/1.6k bands, where the raw reading is 12 dB high; 2045 Hz in Y, where it is 18 dB high).",
+              "where it clears its noise floor, at both rates, the wheel-on-box resonances (1.25k/1.6k bands in X and Z, "
+              "where the raw reading is up to 12 dB high; about 2 kHz in Y) and the hub-riding 1ND mode included.",
               "- Off its design point: " + "; ".join(f"{k} worst {v:.1f} dB" for k, v in off.items()) + ". Over 2 dB: "
               + ("; ".join(broken) if broken else "none") + ". The error sits at the wheel-on-box resonances: there the "
               "contact force is a few per cent of the dynamometer force (the rest is the wheel's inertia), and its level "
               "is set by the axle's damping and frequency as the filter assumes them. No signal measured in running "
               "carries them (the axle-box accelerometers see the box, which the dynamometer force already fixes), so no "
               "estimator built on the dynamometer and the ABA can do better than the modal test it is given.",
-              "- `n` bands (X from 5 kHz, Y from 4 kHz at 25.6 kHz; X/Y from 5 kHz at 51.2 kHz): the contact force there is "
-              "under 10 dB above the compensated channel's noise floor, and the errors are that noise. The floor is the "
-              "dynamometer's 0.02 N floor times |1 + m s^2 / (k + c s)|, (f / f_axle)^2 high above the axle mode "
-              "(+32 dB at 8 kHz in X/Z), plus the ABA's 0.03 m/s^2 floor times the 3.5 kg (+14 dB at low frequency). "
-              "That gain is the physics: high above the axle mode the wheel's acceleration is visible only as the "
-              "force it puts through the stiff axle, (f / f_axle)^2 times smaller; a filter can only trade the force "
-              "for less noise there. The 8 kHz X/Y bands are noise-limited at either rate.", ""]
+              null,
+              f"- `n` bands ({nlist}): the contact force there is under 10 dB above the compensated channel's noise "
+              "floor, and the errors are that noise. The floor is the dynamometer's 0.02 N floor times the estimator's "
+              "gain, (f / f_axle)^2 high above the axle mode (+29 to +33 dB at 8 kHz), plus the ABA's 0.03 m/s^2 floor "
+              "times the 3.5 kg (+14 dB at low frequency); laterally from 3 kHz also the hub modes' inverse (+21 to "
+              "+31 dB), while the lateral contact force there is small. That gain is the physics: high above the axle "
+              "mode the wheel's acceleration is visible only as the force it puts through the stiff axle, "
+              "(f / f_axle)^2 times smaller; a filter can only trade the force for less noise there.", ""]
     # the raw reading and the accelerometers (25.6 kHz)
     rate = 25600.0
     rate_out, rb = _run(_with(cfg, rate, compensation=True), per)
@@ -254,8 +290,13 @@ def main() -> None:
               "settled: samples until it stays under 1 % of the channel's rms. Before issue 18 the start was the "
               "whole level: W1_DYN_Z read 11, 357, 2146, 4886, 5169 N in its first five samples and settled after "
               "4.3 ms, the compensated Z swung to +-58 kN.", "",
-              "| channel | first sample | level 10 ms later | first within 1 % of level | start-up error | channel rms | settled after |",
-              "|---|---|---|---|---|---|---|"]
+              "The physics: what the channel measures at the simulation rate (the force through the axle for the "
+              "dynamometer, the contact force for the compensated channel) at the first instant and over 10-11 ms: "
+              "where it moves by more than 1 % in those 10 ms (the P2 swing), the first sample is judged against it "
+              "at the same instant.", "",
+              "| channel | first sample | level 10 ms later | physics at 0 / 10 ms | first within 1 % of | start-up error "
+              "| channel rms | settled after |",
+              "|---|---|---|---|---|---|---|---|"]
     quiet_set = default_sensor_set()
     quiet_set = dataclasses.replace(quiet_set, daq=dataclasses.replace(cfg.daq, sample_rate_hz=rate), sensors=tuple(
         dataclasses.replace(x, calibration=dataclasses.replace(x.calibration, noise_v_rms=0.0)) for x in quiet_set.sensors))
@@ -278,11 +319,31 @@ def main() -> None:
             if settled > settle_max[0]:
                 settle_max = (settled, ch)
             dc = abs(level) > 3 * rms  # a static level the check applies to (forces); accelerations are zero-mean
-            within = abs(x[0] - level) <= 0.01 * abs(level)
-            dc_ok &= within or not dc
-            lines.append(f"| {ch} | {x[0]:.4g} | {level:.4g} | {('yes' if within else 'NO') if dc else 'zero-mean'} | "
+            phys = "-"
+            verdict = "zero-mean"
+            if dc:
+                k = int(name[5])
+                truth_sig = sig[f"w{k}_contact_force"][:, i]
+                if "compensated" not in name:
+                    truth_sig = truth_sig - w.wheel_mass_kg * sig[f"w{k}_wheel_centre_accel"][:, i]
+                p0, p10 = float(truth_sig[0]), float(truth_sig[int(0.010 * fs):int(0.011 * fs)].mean())
+                phys = f"{p0:.4g} / {p10:.4g}"
+                if abs(x[0] - level) <= 0.01 * abs(level):
+                    verdict = "level: yes"
+                elif abs(p0 - p10) > 0.01 * abs(p10):  # the rig moved: judge against the physics at that instant
+                    ok = abs(x[0] - p0) <= 0.01 * abs(p0)
+                    verdict = f"physics at 0: {'yes' if ok else 'NO'} ({100 * abs(x[0] - p0) / abs(p0):.1f} %)"
+                    dc_ok &= ok
+                else:
+                    verdict = "level: NO"
+                    dc_ok = False
+            lines.append(f"| {ch} | {x[0]:.4g} | {level:.4g} | {phys} | {verdict} | "
                          f"{d[0]:+.3g} | {rms:.3g} | {settled} ({settled / rate_out * 1e3:.2f} ms) |")
-    lines += ["", f"Every channel with a static level starts within 1 % of its level 10 ms later: "
+    lines += ["", "A compensated channel's first sample cannot know the wheel's motion relative to the box before "
+              "the recording began (its filters start at the first sample's steady state); within its FIR memory "
+              "(about 4 ms) it converges on the running estimate (start-up error, settled columns).", "",
+              f"Every channel with a static level starts within 1 % of its level 10 ms later, or of the physics at "
+              "that instant where the physics itself moved: "
               f"{'yes' if dc_ok else 'NO'}; the longest start-up: {settle_max[0]} samples "
               f"({settle_max[0] / rate_out * 1e3:.2f} ms, {settle_max[1]}).", ""]
     print("static channels start within 1 %:", dc_ok, "longest start-up", settle_max)

@@ -4,8 +4,8 @@ scipy's ``sosfilt`` pays a per-call cost that dominates for many short channels;
 instruments run one cascade per channel per block, so the inner loop lives here.
 Sections are scipy's (b0, b1, b2, a0 = 1, a1, a2) rows, transposed direct form II as in
 ``sosfilt``; the states carry over between blocks (same output for one block or many).
-:func:`fir_pairs` is the inertia compensation's FIR stage, with its input history as
-state.
+:func:`modal_compensation` is the inertia compensation's FIR stages, with their input
+histories as state.
 """
 
 from __future__ import annotations
@@ -69,62 +69,112 @@ def cascade(x: NDArray[np.float64], sos: NDArray[np.float64], zi: NDArray[np.flo
 
 
 @njit(cache=True)
-def fir_pairs(x: NDArray[np.float64], cols_a: NDArray[np.int64], cols_b: NDArray[np.int64], taps: NDArray[np.float64],
-              gain_b: NDArray[np.float64], delay: int, band: NDArray[np.float64], hist_a: NDArray[np.float64],
-              hist_b: NDArray[np.float64], hist_u: NDArray[np.float64], y: NDArray[np.float64]) -> None:
-    """The inertia compensation's shape: per channel c, with a_c = x[:, cols_a[c]] and
-    b_c = x[:, cols_b[c]],
+def _fir_into(out: NDArray[np.float64], ext: NDArray[np.float64], start: int, taps: NDArray[np.float64],
+              scale: float) -> None:
+    """out[i] += scale * sum_j taps[j] ext[start + i - j], tap by tap (the loop over
+    samples innermost, where it vectorises; the same sum in the same order for any n)."""
+    n = out.size
+    for j in range(taps.size):
+        t = scale * taps[j]
+        if t == 0.0:
+            continue
+        seg = ext[start - j:start - j + n]
+        for i in range(n):
+            out[i] += t * seg[i]
 
-        u[i] = sum_j taps[c, j] a_c[i - j] + a_c[i - delay] + gain_b[c] b_c[i - delay]
-        y[i, c] = sum_j band[j] u[i - j]       (band: a symmetric, linear-phase FIR, folded)
 
-    ``hist_a``/``hist_b`` (k, L >= n_taps - 1, delay) and ``hist_u`` (k, len(band) - 1)
-    hold each channel's last inputs, oldest first, and are updated in place. No
-    fast-math: every output is the same sum in the same order (tap by tap, the loop
-    over samples innermost, where it vectorises) however the record is cut into blocks."""
+@njit(cache=True)
+def modal_compensation(x: NDArray[np.float64], cols_f: NDArray[np.int64], cols_b: NDArray[np.int64],
+                       taps_r: NDArray[np.float64], d1: int, mass: float, e: NDArray[np.float64],
+                       rhs_box: NDArray[np.float64], reaction: NDArray[np.float64], taps_m: NDArray[np.float64],
+                       d2: int, band: NDArray[np.float64], hist_f: NDArray[np.float64], hist_b: NDArray[np.float64],
+                       hist_h: NDArray[np.float64], hist_r: NDArray[np.float64], hist_u: NDArray[np.float64],
+                       y: NDArray[np.float64], col0: int) -> None:
+    """The inertia compensation of one wheel (:class:`sensors.dynamometer.InertiaCompensation`),
+    with f_a = x[:, cols_f[a]] (dynamometer, a = x, y, z) and b_a = x[:, cols_b[a]] (box):
+
+        h_a    = b_a[i - d1] + (taps_r[a] * f_a)[i]                 hub acceleration
+        rhs_j  = sum_a e[j, a] (f_a[i - d1] + rhs_box[j] h_a[i])     per hub-riding mode j
+        acc_k  = sum_j (taps_m[k, j] * rhs_j)[i]                     mode accelerations
+        u_a    = f_a[i - d1 - d2] + mass h_a[i - d2] + sum_k reaction[k, a] acc_k[i]
+        y[i, col0 + a] = (band * u_a)[i]    (band: a symmetric, linear-phase FIR, folded)
+
+    ``hist_*`` hold each signal's last samples, oldest first (f: at least
+    max(len(taps_r) - 1, d1 + d2); b: d1; h: d2; rhs: len(taps_m) - 1; u: len(band) - 1),
+    updated in place. No fast-math: every output is the same sum in the same order
+    however the record is cut into blocks."""
     n = x.shape[0]
-    k = cols_a.size
-    nt = taps.shape[1]
-    L = hist_a.shape[1]
+    nm = e.shape[0]
+    Lf = hist_f.shape[1]
+    Lb = hist_b.shape[1]
+    Lh = hist_h.shape[1]
+    Lr = hist_r.shape[1]
     nb = band.size
     Lu = nb - 1
-    h = nb // 2
-    ea = np.empty(L + n)
-    eb = np.empty(L + n)
+    half = nb // 2
+    ef = np.empty((3, Lf + n))
+    eb = np.empty((3, Lb + n))
+    eh = np.empty((3, Lh + n))
+    er = np.empty((nm, Lr + n))
     eu = np.empty(Lu + n)
-    out = np.empty(n)
-    for c in range(k):
-        for i in range(L):
-            ea[i] = hist_a[c, i]
-            eb[i] = hist_b[c, i]
+    acc = np.zeros((nm, n))
+    for a in range(3):
+        ef[a, :Lf] = hist_f[a]
+        eb[a, :Lb] = hist_b[a]
+        eh[a, :Lh] = hist_h[a]
         for i in range(n):
-            ea[L + i] = x[i, cols_a[c]]
-            eb[L + i] = x[i, cols_b[c]]
-        for i in range(Lu):
-            eu[i] = hist_u[c, i]
-        u = eu[Lu:Lu + n]
-        sa = ea[L - delay:L - delay + n]  # views indexed from 0: no negative-index checks, so the loops vectorise
-        sb = eb[L - delay:L - delay + n]
-        g = gain_b[c]
+            ef[a, Lf + i] = x[i, cols_f[a]]
+            eb[a, Lb + i] = x[i, cols_b[a]]
+        h = eh[a, Lh:]
+        sb = eb[a, Lb - d1:Lb - d1 + n]
         for i in range(n):
-            u[i] = sa[i] + g * sb[i]
-        for j in range(nt):
-            t = taps[c, j]
-            seg = ea[L - j:L - j + n]
+            h[i] = sb[i]
+        _fir_into(h, ef[a], Lf, taps_r[a], 1.0)
+    for j in range(nm):
+        er[j, :Lr] = hist_r[j]
+        r = er[j, Lr:]
+        for i in range(n):
+            r[i] = 0.0
+        for a in range(3):
+            w = e[j, a]
+            if w == 0.0:
+                continue
+            sf = ef[a, Lf - d1:Lf - d1 + n]
+            h = eh[a, Lh:]
+            g = rhs_box[j]
             for i in range(n):
-                u[i] += t * seg[i]
+                r[i] += w * (sf[i] + g * h[i])
+    for k in range(nm):
+        for j in range(nm):
+            _fir_into(acc[k], er[j], Lr, taps_m[k, j], 1.0)
+    out = np.empty(n)
+    for a in range(3):
+        eu[:Lu] = hist_u[a]
+        u = eu[Lu:]
+        sf = ef[a, Lf - d1 - d2:Lf - d1 - d2 + n]
+        sh = eh[a, Lh - d2:Lh - d2 + n]
         for i in range(n):
-            out[i] = band[h] * eu[h + i]
-        for j in range(h):
+            u[i] = sf[i] + mass * sh[i]
+        for k in range(nm):
+            w = reaction[k, a]
+            if w == 0.0:
+                continue
+            ak = acc[k]
+            for i in range(n):
+                u[i] += w * ak[i]
+        for i in range(n):
+            out[i] = band[half] * eu[half + i]
+        for j in range(half):
             t = band[j]
             lo = eu[Lu - j:Lu - j + n]
             hi = eu[j:j + n]
             for i in range(n):
                 out[i] += t * (lo[i] + hi[i])
         for i in range(n):
-            y[i, c] = out[i]
-        for i in range(L):
-            hist_a[c, i] = ea[n + i]
-            hist_b[c, i] = eb[n + i]
-        for i in range(Lu):
-            hist_u[c, i] = eu[n + i]
+            y[i, col0 + a] = out[i]
+        hist_u[a] = eu[n:n + Lu]
+        hist_f[a] = ef[a, n:n + Lf]
+        hist_b[a] = eb[a, n:n + Lb]
+        hist_h[a] = eh[a, n:n + Lh]
+    for j in range(nm):
+        hist_r[j] = er[j, n:n + Lr]

@@ -182,22 +182,77 @@ def test_compensation_recovers_the_force_above_1_2_khz(rigid_signals, rigid_read
     _check_compensation(rigid_signals, rigid_readings, rigid_floor, axes=(0, 1, 2))
 
 
-def test_compensation_of_the_default_wheel_and_where_a_rigid_estimator_cannot(nominal_signals, readings, noise_floor):
-    """The default rig's hub-riding wheel modes: the rigid-wheel filter still recovers
-    the longitudinal force (no wheel mode moves in x) and every axis below 1.2 kHz; at
-    the lateral 1ND mode it removes most of the reading's error but not all (the rim's
-    own inertia is not in its model): BENCHMARKS.md lists the bands."""
-    _check_compensation(nominal_signals, readings, noise_floor, axes=(0,), wheels=(1,))
-    ins_off, off = readings[False]
+def test_compensation_of_the_default_wheel_with_its_hub_riding_modes(nominal_signals, readings, noise_floor):
+    """The default rig's wheel: its 0- and 1-diameter modes ride on the hub, so their
+    reaction passes through the axle. The filter models them (at its design point, the
+    twin's own wheel): 2 dB in every band above the compensated channel's floor from
+    1.2 kHz, both wheels, all three axes, and the band below left alone."""
+    _check_compensation(nominal_signals, readings, noise_floor, axes=(0, 1, 2))
+
+
+def test_a_rigid_wheel_filter_misses_the_rims_inertia(nominal_signals, readings):
+    # the same readings through the rigid-wheel filter of before (comp_wheel_modes = false):
+    # at the lateral 1ND mode it removes part of the reading's error but misses the rim's
+    # own inertia - by more than 6 dB, where the modal filter is within 2 dB
+    cfg = load_config(None)
+    cfg = dataclasses.replace(cfg, dynamometer=dataclasses.replace(cfg.dynamometer, comp_wheel_modes=False))
+    ins_r, rig = _readings(nominal_signals, True, cfg)
     ins_on, on = readings[True]
-    f_true = nominal_signals["w1_contact_force"]
-    for ax in (1, 2):  # 1 dB below 1.2 kHz (0.65 dB in z at 1-1.2 kHz, the 1ND mode's vertical share)
-        e_on = _errors_db(on["wheel1/dynamometer_compensated"].values[:, ax], ins_on.rate, f_true[:, ax])
-        assert np.all(np.abs(e_on[:4]) < 1.0), ("xyz"[ax], e_on)
-    e_off = _errors_db(off["wheel1/dynamometer"].values[:, 1], ins_off.rate, f_true[:, 1])
-    e_on = _errors_db(on["wheel1/dynamometer_compensated"].values[:, 1], ins_on.rate, f_true[:, 1])
-    hub = _hub_mode_bands(load_config(None).wheel, 1) & (np.arange(len(BANDS)) < 6)
-    assert np.all(np.abs(e_on[hub]) < np.abs(e_off[hub]) - 6.0), (e_off, e_on)
+    f_true = nominal_signals["w1_contact_force"][:, 1]
+    e_rigid = _errors_db(rig["wheel1/dynamometer_compensated"].values[:, 1], ins_r.rate, f_true)
+    e_modal = _errors_db(on["wheel1/dynamometer_compensated"].values[:, 1], ins_on.rate, f_true)
+    hub = _hub_mode_bands(cfg.wheel, 1) & (np.arange(len(BANDS)) < 6)
+    assert hub.any()
+    assert np.all(np.abs(e_rigid[hub]) > 6.0) and np.all(np.abs(e_modal[hub]) < 2.0), (e_rigid, e_modal)
+
+
+def test_modal_filter_against_the_solvers_wheel_model():
+    """The filter's closed form (hub + hub-riding modes, the contact force eliminated)
+    against the solver's own assembly matrices: with the box held, the compensated force
+    per newton of contact force is one newton, delayed by the stated delay: the exact
+    estimator to 1e-6 from 100 Hz to 9 kHz, the filter to 8 % from 100 Hz to 7.5 kHz (its
+    regularisation's bias and the FIR fit; the 8 kHz band is noise-limited) - except where the contact force does not reach the axle (two
+    modes' hub reactions cancel, near 4.1 kHz on the default wheel), the band the filter
+    says it gives up (where its filter factor keeps less than 99 % of the exact inverse);
+    there the exact inverse has a lightly damped pole."""
+    from sensors.dynamometer import HUB_MODE_REGULARISATION, axle_model, estimator_response, hub_mode_matrix
+    from solver_bridge.wheel_assembly import wheel_assembly_model
+
+    wheel = load_config(None).wheel
+    wm = wheel_assembly_model(wheel)
+    axle = axle_model(wheel)
+    assert len(axle.modes) == sum(m.hub_coupling > 0 for m in wheel.flexible_modes) >= 2
+    w_idx = np.arange(3, wm.n)
+    f = np.linspace(100.0, 9000.0, 900)
+    sc = 1.0 / np.sqrt([m.stiffness_n_per_m for m in axle.modes])
+    given_up = np.array([np.linalg.svd(hub_mode_matrix(axle.modes, 2j * np.pi * fi) * np.outer(sc, sc),
+                                       compute_uv=False).min() < 3 * HUB_MODE_REGULARISATION for fi in f])
+    assert 0 < given_up.sum() < 0.35 * f.size and 3500 < f[given_up].mean() < 4700
+    exact = estimator_response(axle, f, regularisation=0.0)
+    for n, fi in enumerate(f):
+        s = 2j * np.pi * fi
+        Z = wm.K + s * wm.C + s * s * wm.M
+        G = -Z[np.ix_([0, 1, 2], [3, 4, 5])] @ np.linalg.solve(Z[np.ix_(w_idx, w_idx)], wm.W[w_idx])[:3]
+        assert np.abs(exact[n, :, :3] @ G - np.eye(3)).max() < 1e-6, fi
+    for fs in (25600.0, 51200.0):
+        comp = InertiaCompensation(fs, DynamometerParameters(compensation=True), axle)
+        H = comp.response(f)
+        worst, sharp = [], []
+        for n, fi in enumerate(f):
+            s = 2j * np.pi * fi
+            Z = wm.K + s * wm.C + s * s * wm.M
+            kc = -Z[np.ix_([0, 1, 2], [3, 4, 5])]  # the axle: k + c s between box and hub
+            G = kc @ np.linalg.solve(Z[np.ix_(w_idx, w_idx)], wm.W[w_idx])[:3]  # F_dyn per N of contact force
+            err = H[n, :, :3] @ G - np.exp(-s * comp.delay_samples / fs) * np.eye(3)
+            worst.append(np.abs(err).max())
+            # within 1 % of a hub-riding mode's own resonance (damping ratio 0.002) the estimator's
+            # response turns over narrower than a 2.5 ms FIR resolves
+            sharp.append(any(abs(fi / m.frequency_hz - 1.0) < 0.01 for m in wheel.flexible_modes if m.hub_coupling > 0))
+        worst, sharp = np.array(worst), np.array(sharp)
+        assert sharp.sum() <= 0.03 * f.size
+        ok = ~given_up & ~sharp & (f <= 7500.0)  # above it the FIRs' fit to the band edge: 5 % at 8 kHz, times the mode's |G|
+        assert worst[ok].max() < 0.08, (fs, f[ok][np.argmax(worst[ok])], worst[ok].max())
+        assert worst[given_up].max() > 0.1  # it does give that direction up
 
 
 def test_axle_box_accelerometers_see_the_box_not_the_wheel(nominal_signals, readings, noise_floor):
@@ -383,15 +438,18 @@ def test_compensation_filter_design_is_documented_and_stable():
         # degrees from 100 Hz to the band edge, axle resonance included (the compensated
         # force there is a 4 % difference of large terms)
         f = np.linspace(100.0, comp.p.comp_band_hz, 400)
+        H, T = comp.response(f), comp.target(f)
+        nyq = comp.response(np.array([0.485 * fs]))[0]
         for ax in range(3):
-            hf, hb = comp.response(f, ax)
-            tf, tb = comp.target(f, ax)
+            hf, hb = H[:, ax, ax], H[:, ax, 3 + ax]
+            tf, tb = T[:, ax, ax], T[:, ax, 3 + ax]
             ratio = (hf / hb) / (tf / tb)
             assert np.abs(20 * np.log10(np.abs(ratio))).max() < 0.1, (fs, ax)
             assert np.abs(np.degrees(np.angle(ratio))).max() < 0.5, (fs, ax)
             # and the whole is the band limit: flat (0.06 dB) in band, at least 25 dB down near Nyquist
             assert np.abs(20 * np.log10(np.abs(hb / comp.mass))).max() < 0.06
-            assert 20 * np.log10(np.abs(comp.response(np.array([0.485 * fs]), ax)[1][0] / comp.mass)) < -25.0
+            assert 20 * np.log10(np.abs(nyq[ax, 3 + ax] / comp.mass)) < -25.0
+        assert np.abs(H[:, :, :3] - np.eye(3) * H[:, :, :3]).max() == 0.0  # a rigid wheel: no axis feeds another
         # a constant delay, the one stated
         for f0 in (100.0, 1000.0, 5000.0, 9000.0):
             assert comp.delay_s(f0) == pytest.approx(comp.delay_samples / fs, rel=1e-6)
