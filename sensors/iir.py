@@ -68,19 +68,40 @@ def cascade(x: NDArray[np.float64], sos: NDArray[np.float64], zi: NDArray[np.flo
                 zi[c0 + c, s, 1] = z[s, 1, c]
 
 
+_CHUNK = 1024  # samples per pass of the tap loop: the output stays in L1
+
+
 @njit(cache=True)
 def _fir_into(out: NDArray[np.float64], ext: NDArray[np.float64], start: int, taps: NDArray[np.float64],
               scale: float) -> None:
-    """out[i] += scale * sum_j taps[j] ext[start + i - j], tap by tap (the loop over
-    samples innermost, where it vectorises; the same sum in the same order for any n)."""
+    """out[i] += scale * sum_j taps[j] ext[start + i - j], four taps per pass over a
+    chunk of samples (the loop over samples innermost, where it vectorises; each output
+    the same sum in the same order for any n, so for any cut of the record into blocks)."""
     n = out.size
-    for j in range(taps.size):
-        t = scale * taps[j]
-        if t == 0.0:
-            continue
-        seg = ext[start - j:start - j + n]
-        for i in range(n):
-            out[i] += t * seg[i]
+    nt = taps.size
+    for c0 in range(0, n, _CHUNK):
+        m = min(_CHUNK, n - c0)
+        o = out[c0:c0 + m]
+        b = start + c0
+        j = 0
+        while j + 4 <= nt:
+            t0 = scale * taps[j]
+            t1 = scale * taps[j + 1]
+            t2 = scale * taps[j + 2]
+            t3 = scale * taps[j + 3]
+            s0 = ext[b - j:b - j + m]
+            s1 = ext[b - j - 1:b - j - 1 + m]
+            s2 = ext[b - j - 2:b - j - 2 + m]
+            s3 = ext[b - j - 3:b - j - 3 + m]
+            for i in range(m):
+                o[i] += (t0 * s0[i] + t1 * s1[i]) + (t2 * s2[i] + t3 * s3[i])
+            j += 4
+        while j < nt:
+            t = scale * taps[j]
+            seg = ext[b - j:b - j + m]
+            for i in range(m):
+                o[i] += t * seg[i]
+            j += 1
 
 
 @njit(cache=True)
