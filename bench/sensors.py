@@ -212,6 +212,15 @@ def main() -> None:
         smin = np.array([np.linalg.svd(hub_mode_matrix(point.modes, 2j * np.pi * f) * np.outer(sc, sc),
                                        compute_uv=False).min() for f in fg])
         given = fg[smin < HUB_MODE_REGULARISATION]
+    if point.modes and smin.min() >= 3 * HUB_MODE_REGULARISATION:
+        null = (f"- The hub-riding mode{'s' if len(point.modes) > 1 else ''}: the filter inverts "
+                f"{'their' if len(point.modes) > 1 else 'its'} equations with the contact force eliminated "
+                f"(`hub_mode_matrix`); on this wheel no direction is given up (the scaled matrix's smallest singular "
+                f"value {20 * np.log10(smin.min()):.0f} dB at least). With two modes on the hub whose reactions can "
+                "cancel (a wheel whose 1-diameter mode also reacted on the hub: 4.1 kHz, one direction in the y-z "
+                "plane), the contact force there does not reach the axle at all and the filter gives it up "
+                "(`tests/test_sensors.py::test_modal_filter_against_the_solvers_wheel_model`).")
+    elif point.modes:
         null = (f"- The hub-riding modes: the filter inverts their equations with the contact force eliminated "
                 f"(`hub_mode_matrix`); where two modes' reactions on the hub cancel, the contact force along one direction "
                 f"does not reach the axle at all: on this wheel at {fg[np.argmin(smin)]:.0f} Hz "
@@ -219,12 +228,12 @@ def main() -> None:
                 f"falls under {20 * np.log10(HUB_MODE_REGULARISATION):.0f} dB"
                 + (f" ({given.min():.0f}-{given.max():.0f} Hz)" if given.size else "")
                 + ": nothing built on the dynamometer and the box can recover it there, and the exact inverse would "
-                "amplify the noise floor without bound. The rigid-wheel filter (last rows) misses the rim's inertia at the "
-                "1ND mode by up to 17 dB in Y.")
+                "amplify the noise floor without bound.")
     lines += ["### Reading the compensation tables", "",
               f"- At its design point the compensated force is within {design:.1f} dB of the contact force in every band "
               "where it clears its noise floor, at both rates, the wheel-on-box resonances (1.25k/1.6k bands in X and Z, "
-              "where the raw reading is up to 12 dB high; about 2 kHz in Y) and the hub-riding 1ND mode included.",
+              "where the raw reading is up to 18 dB high; about 2 kHz in Y) and the hub-riding wheel modes included; "
+              "the rigid-wheel filter (last rows) misses the hub-riding modes' rim inertia.",
               "- Off its design point: " + "; ".join(f"{k} worst {v:.1f} dB" for k, v in off.items()) + ". Over 2 dB: "
               + ("; ".join(broken) if broken else "none") + ". The error sits at the wheel-on-box resonances: there the "
               "contact force is a few per cent of the dynamometer force (the rest is the wheel's inertia), and its level "
@@ -234,9 +243,9 @@ def main() -> None:
               null,
               f"- `n` bands ({nlist}): the contact force there is under 10 dB above the compensated channel's noise "
               "floor, and the errors are that noise. The floor is the dynamometer's 0.02 N floor times the estimator's "
-              "gain, (f / f_axle)^2 high above the axle mode (+29 to +33 dB at 8 kHz), plus the ABA's 0.03 m/s^2 floor "
-              "times the 3.5 kg (+14 dB at low frequency); laterally from 3 kHz also the hub modes' inverse (+21 to "
-              "+31 dB), while the lateral contact force there is small. That gain is the physics: high above the axle "
+              "gain, (f / f_axle)^2 high above the axle mode (the noise-gain tables), plus the ABA's 0.03 m/s^2 floor "
+              "times the wheel's mass (+14 dB at low frequency), while the lateral contact force up there is small. "
+              "That gain is the physics: high above the axle "
               "mode the wheel's acceleration is visible only as the force it puts through the stiff axle, "
               "(f / f_axle)^2 times smaller; a filter can only trade the force for less noise there.", ""]
     # the raw reading and the accelerometers (25.6 kHz)
@@ -264,18 +273,24 @@ def main() -> None:
                      f"mean {r[hi].mean():+.1f} dB over 2.5-8 kHz; ABA under the tread by {-(aba[ax] - wheel[ax])[above2k].mean():.1f} dB "
                      f"on average above 2 kHz (least {-(aba[ax] - wheel[ax])[above2k].max():.1f}), under the centre by "
                      f"{-(aba[ax] - centre[ax])[above2k].mean():.1f} (least {-(aba[ax] - centre[ax])[above2k].max():.1f})")
-    M = w.wheel_mass_kg + w.axle_box_mass_kg
+    mb = w.box_mass_kg  # axle box and guiding block: one body on the guides and the suspension
+    M = w.wheel_mass_kg + mb
     f_pole = np.sqrt(w.guide_stiffness_n_per_m / M) / (2 * np.pi)
-    f_zero = np.sqrt(w.guide_stiffness_n_per_m / w.axle_box_mass_kg) / (2 * np.pi)
+    f_zero = np.sqrt(w.guide_stiffness_n_per_m / mb) / (2 * np.pi)
     f_sus = np.sqrt(w.suspension_stiffness_n_per_m / M) / (2 * np.pi)
+    f_wb = [np.sqrt(point.stiffness_n_per_m(a) * (1 / point.mass_below_kg + 1 / mb)) / (2 * np.pi) for a in range(3)]
+    t800 = [20 * np.log10(1 / abs(1 - (800.0 / f) ** 2)) for f in f_wb]
     facts.append(
-        "The physics of the raw reading below 1 kHz: with the axle rigid there, F_dyn / F_contact = "
-        "(k - m_box w^2) / (k - (m_box + m_wheel) w^2) for the assembly on its spring k to the main beam. In X and Y "
-        f"that spring is the guiding shafts ({w.guide_stiffness_n_per_m:.3g} N/m, an estimate): a pole at {f_pole:.0f} Hz "
-        f"(the whole assembly on the guides: the 160 Hz bands read ~6 dB high) and a zero at {f_zero:.0f} Hz (the box "
-        "alone on them: the 200-315 Hz bands read 3-7 dB low). In Z it is the primary suspension "
-        f"({w.suspension_stiffness_n_per_m:.3g} N/m, {f_sus:.0f} Hz), so from 100 Hz the ratio is the mass share "
-        f"m_box / (m_box + m_wheel) = {20 * np.log10(w.axle_box_mass_kg / M):+.1f} dB, rising to the wheel-on-box resonance. "
+        "The physics of the raw reading below 1 kHz: with the axle rigid, F_dyn / F_contact = "
+        "(k - m_box w^2) / (k - (m_box + m_wheel) w^2) for the assembly on its spring k to the main beam "
+        f"(m_box {mb:.1f} kg: the axle box and the guiding block). In X and Y that spring is the guiding shafts "
+        f"({w.guide_stiffness_n_per_m:.3g} N/m, an estimate): a pole at {f_pole:.0f} Hz (the whole assembly on the "
+        f"guides) and a zero at {f_zero:.0f} Hz (the box alone on them), both in the 100 Hz band, beside P2. In Z it is "
+        f"the primary suspension ({w.suspension_stiffness_n_per_m:.3g} N/m, {f_sus:.0f} Hz), so from 100 Hz the ratio "
+        f"is the mass share m_box / (m_box + m_wheel) = {20 * np.log10(mb / M):+.1f} dB. Towards 1 kHz every axis "
+        "rises to its wheel-on-box resonance (the wheel on its axle against the free box: "
+        + " / ".join(f"{f:.0f}" for f in f_wb) + " Hz in x / y / z): 1 / (1 - (f / f_wb)^2) is "
+        + " / ".join(f"{t:+.1f}" for t in t800) + " dB at 800 Hz, the +4 dB of the 800 Hz bands. "
         "The rig's own dynamometer carries the same physics; the compensation removes it (tables above).")
     lines += [""] + [f"- {x}" for x in facts] + [""]
     print("\n".join(facts))

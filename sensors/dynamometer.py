@@ -36,9 +36,10 @@ to ``comp_band_hz`` with unit gain at 0 Hz; for a rigid wheel
 so inside the band the compensated force is the true one delayed, in magnitude and
 phase, and above it the correction's growing gain on the DAQ's noise floor is cut.
 
-A wheel whose flexible modes ride on the hub (the default wheel's 0- and 1-diameter
-modes) puts their reaction through the axle too: a rigid-wheel filter then misses the
-rim's own inertia (17 dB at the lateral 1ND mode on the default rig). The filter
+A wheel whose flexible modes ride on the hub (the default wheel's 1-nodal-circle,
+0-diameter mode at 8127 Hz) puts their reaction through the axle too: a rigid-wheel
+filter then misses the rim's own inertia (7-11 dB vertically at 5-8 kHz on the default
+rig). The filter
 models them as the wheel model does - rim masses m_j on springs k_j + c_j s riding on
 the hub along e_j - and eliminates the contact force from their equations:
 
@@ -47,9 +48,10 @@ the hub along e_j - and eliminates the contact force from their equations:
     F_comp = F_dyn + m a_hub + s^2 B eta            (B[:, j] = g_j m_j e_j)
 
 s^2 A^-1 is an n_modes x n_modes FIR matrix fitted like r (:func:`hub_mode_firs`).
-Where two modes' reactions on the hub cancel (A singular: 4.1 kHz on the default
-wheel, a direction in the y-z plane) the contact force does not reach the axle at all;
-the inverse is regularised there (:func:`hub_mode_inverse`) and that direction given up.
+Where two modes' reactions on the hub cancel (A singular: 4.1 kHz, a direction in the
+y-z plane, on a wheel whose 1-diameter mode also reacted on the hub) the contact force
+does not reach the axle at all; the inverse is regularised there
+(:func:`hub_mode_inverse`) and that direction given up.
 
 Where nothing can do better (and the twin shows it, BENCHMARKS.md):
 
@@ -63,8 +65,8 @@ Where nothing can do better (and the twin shows it, BENCHMARKS.md):
   rest is the wheel's inertia): the compensated level there is set by the axle's
   damping and frequency as the modal test gave them, which no signal measured in
   running carries (the box's accelerometers add nothing the dynamometer force does not
-  already fix). A filter 2 % off in frequency is up to 1.9 dB off in that band, one
-  with twice the damping 2.5 dB (y, 2.5 kHz).
+  already fix). A filter 2 % off in frequency is up to 2.0 dB off in that band, one
+  with twice the damping 1.6 dB.
 - Along the direction in which the hub-riding modes' reactions cancel, the contact
   force leaves no trace in the axle: given up, not guessed.
 """
@@ -276,7 +278,8 @@ def hub_mode_inverse(modes: tuple[HubMode, ...], s: complex,
     singular direction keeps the filter factor sigma^4 / (sigma^4 + eps^4) - whole
     where the axle carries the modes' reaction, given up where it does not (the
     exact inverse there is a lightly damped pole, amplifying the noise floor without
-    bound; one direction near 4.1 kHz on the default wheel)."""
+    bound; one direction near 4.1 kHz on a wheel with its 1- and its 0-diameter modes
+    on the hub)."""
     sc = 1.0 / np.sqrt(np.array([m.stiffness_n_per_m for m in modes]))
     At = hub_mode_matrix(modes, s) * sc[:, None] * sc[None, :]
     U, sv, Vh = np.linalg.svd(At)

@@ -33,11 +33,13 @@ class WheelMode:
     the contact point, damping ratio and the mode's direction at the contact (x, y, z).
 
     The mode is a rim mass on a spring that deflects along its direction relative to the
-    hub. ``hub_coupling`` says how much of the rim mass rides on the hub: 1 for a mode in
-    which the hub moves (no nodal diameter: the hub moves axially against the rim; one:
-    it rocks), so its elastic reaction passes through the axle and the dynamometer into
-    the axle box, as on the rig; 0 for a self-equilibrated mode (two or more nodal
-    diameters: the hub stays still and the axle carries nothing of it). ``frequency_hz``
+    hub. ``hub_coupling`` says how much of the rim mass rides on the hub: 1 for a mode
+    whose rim motion has a net momentum along its direction (no nodal diameter: the hub
+    moves axially against the rim), so its elastic reaction passes through the axle and
+    the dynamometer into the axle box, as on the rig; 0 for a mode with nodal diameters
+    (cos n theta round the rim has no net momentum: one diameter rocks the hub - a
+    moment, which the model's hub does not carry and a force dynamometer does not read;
+    two or more are self-equilibrated). ``frequency_hz``
     is the mode's frequency in the whole assembly (wheel on its axle in the axle box, no
     contact): the spring is tuned to it (``solver_bridge.wheel_assembly``).
     """
@@ -61,8 +63,8 @@ def _default_modes() -> tuple[WheelMode, ...]:
     # radial component at the contact, off the web's mid-plane; modal masses at the
     # tread are estimates (a fraction of the 3 kg disc). The published rig's reading:
     # each mode on a clamped hub, its reaction not carried by the hub (hub_coupling 0);
-    # the calibrated rig puts the 0- and 1-diameter modes on the hub with smaller rim
-    # masses (twin/config/calibrated.toml).
+    # the calibrated rig puts the 1-nodal-circle, 0-diameter mode on the hub (the only
+    # one with a net axial momentum) with smaller rim masses (twin/config/calibrated.toml).
     return (
         WheelMode(2337.0, 1.0, 0.002, 0.0, 0.94, 0.34, 0.0),  # 0 nodal circles, 1 nodal diameter
         WheelMode(4143.0, 0.8, 0.002, 0.0, 0.94, 0.34, 0.0),  # 0NC/2ND, one of the split pair

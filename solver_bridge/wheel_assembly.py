@@ -172,7 +172,7 @@ def tuned_springs(p: WheelAssembly) -> tuple[NDArray[np.float64], NDArray[np.flo
     idx = np.argsort(tgt)
     order = tgt[idx]
     # the axle's lateral frequency is an estimate, the rest published: where the lateral
-    # axle mode and the one-diameter wheel mode veer apart (both move the hub laterally),
+    # axle mode and a hub-riding wheel mode veer apart (both move the hub laterally),
     # the published one is kept and the estimate gives way
     weight = np.where(idx == 1, 0.05, 1.0)
 

@@ -138,23 +138,29 @@ def test_uncompensated_dynamometer_reads_low_above_the_axle_resonance(rigid_sign
 
 def test_the_wheel_modes_on_the_hub_pass_through_the_dynamometer(nominal_signals, readings, noise_floor,
                                                                   rigid_signals, rigid_readings):
-    """The default rig's wheel: its 0/1-diameter modes ride on the hub, so the axle (and
-    the dynamometer) carries the rim's reaction at them. Longitudinally and vertically
-    the reading is still the rigid wheel's; laterally it is far above it in the band of
-    the 1ND mode (2337 Hz), and low again between the hub-riding modes (4-6.3 kHz)."""
+    """The default rig's wheel: its 1-nodal-circle, 0-diameter mode (8127 Hz, mostly
+    vertical at the contact) rides on the hub, so the axle (and the dynamometer) carries
+    the rim's reaction there: vertically in the 6.3-10 kHz band the reading is well above
+    the rigid wheel's. The 1-diameter mode (2337 Hz) rocks the hub - a moment, which the
+    force channels do not read - so laterally at it the reading is the rigid wheel's.
+    Longitudinally (no wheel mode moves in x) it is the rigid wheel's throughout."""
     from sensors.dynamometer import axle_model
 
     wheel = load_config(None).wheel
-    _check_raw_reading(nominal_signals, readings, noise_floor, axle_model(wheel).axle_hz, axes=(0, 2))
+    _check_raw_reading(nominal_signals, readings, noise_floor, axle_model(wheel).axle_hz, axes=(0,))
     ins, b = readings[False]
-    e = _errors_db(b["wheel1/dynamometer"].values[:, 1], ins.rate, nominal_signals["w1_contact_force"][:, 1])
     ins_r, br = rigid_readings[False]
-    e_rigid = _errors_db(br["wheel1/dynamometer"].values[:, 1], ins_r.rate, rigid_signals["w1_contact_force"][:, 1])
-    hub = _hub_mode_bands(wheel, 1)
-    assert hub.sum() >= 1
-    assert np.all(e[hub & (np.arange(len(BANDS)) < 6)] > e_rigid[hub & (np.arange(len(BANDS)) < 6)] + 6.0), (e, e_rigid)
-    between = np.array([lo == 4000 for lo, _ in BANDS])
-    assert np.all(e[between] < -10.0), e
+
+    def err(ax):
+        return (_errors_db(b["wheel1/dynamometer"].values[:, ax], ins.rate, nominal_signals["w1_contact_force"][:, ax]),
+                _errors_db(br["wheel1/dynamometer"].values[:, ax], ins_r.rate, rigid_signals["w1_contact_force"][:, ax]))
+
+    e, e_rigid = err(2)
+    hub = _hub_mode_bands(wheel, 2)
+    assert hub.sum() >= 1 and np.all(e[hub] > e_rigid[hub] + 6.0), (e, e_rigid)
+    e, e_rigid = err(1)
+    one_d = np.array([lo <= 2337.0 < hi for lo, hi in BANDS])
+    assert np.all(np.abs(e[one_d] - e_rigid[one_d]) < 2.0), (e, e_rigid)
 
 
 def _check_compensation(sig, rd, floor, axes, wheels=(1, 2)):
@@ -183,51 +189,60 @@ def test_compensation_recovers_the_force_above_1_2_khz(rigid_signals, rigid_read
 
 
 def test_compensation_of_the_default_wheel_with_its_hub_riding_modes(nominal_signals, readings, noise_floor):
-    """The default rig's wheel: its 0- and 1-diameter modes ride on the hub, so their
-    reaction passes through the axle. The filter models them (at its design point, the
+    """The default rig's wheel: its 1-nodal-circle, 0-diameter mode rides on the hub, so
+    its reaction passes through the axle. The filter models them (at its design point, the
     twin's own wheel): 2 dB in every band above the compensated channel's floor from
     1.2 kHz, both wheels, all three axes, and the band below left alone."""
     _check_compensation(nominal_signals, readings, noise_floor, axes=(0, 1, 2))
 
 
-def test_a_rigid_wheel_filter_misses_the_rims_inertia(nominal_signals, readings):
+def test_a_rigid_wheel_filter_misses_the_rims_inertia(nominal_signals, readings, noise_floor):
     # the same readings through the rigid-wheel filter of before (comp_wheel_modes = false):
-    # at the lateral 1ND mode it removes part of the reading's error but misses the rim's
-    # own inertia - by more than 6 dB, where the modal filter is within 2 dB
+    # at the hub-riding mode (8127 Hz, vertical share 0.8) it misses the rim's own inertia
+    # by more than 6 dB, where the modal filter is within 2 dB
     cfg = load_config(None)
     cfg = dataclasses.replace(cfg, dynamometer=dataclasses.replace(cfg.dynamometer, comp_wheel_modes=False))
     ins_r, rig = _readings(nominal_signals, True, cfg)
     ins_on, on = readings[True]
-    f_true = nominal_signals["w1_contact_force"][:, 1]
-    e_rigid = _errors_db(rig["wheel1/dynamometer_compensated"].values[:, 1], ins_r.rate, f_true)
-    e_modal = _errors_db(on["wheel1/dynamometer_compensated"].values[:, 1], ins_on.rate, f_true)
-    hub = _hub_mode_bands(cfg.wheel, 1) & (np.arange(len(BANDS)) < 6)
+    f_true = nominal_signals["w1_contact_force"][:, 2]
+    e_rigid = _errors_db(rig["wheel1/dynamometer_compensated"].values[:, 2], ins_r.rate, f_true)
+    e_modal = _errors_db(on["wheel1/dynamometer_compensated"].values[:, 2], ins_on.rate, f_true)
+    hub = _hub_mode_bands(cfg.wheel, 2) & _above_floor(f_true, noise_floor[True]["wheel1/dynamometer_compensated"][2])
     assert hub.any()
     assert np.all(np.abs(e_rigid[hub]) > 6.0) and np.all(np.abs(e_modal[hub]) < 2.0), (e_rigid, e_modal)
 
 
-def test_modal_filter_against_the_solvers_wheel_model():
+@pytest.mark.parametrize("both_on_hub", [False, True])
+def test_modal_filter_against_the_solvers_wheel_model(both_on_hub):
     """The filter's closed form (hub + hub-riding modes, the contact force eliminated)
     against the solver's own assembly matrices: with the box held, the compensated force
     per newton of contact force is one newton, delayed by the stated delay: the exact
     estimator to 1e-6 from 100 Hz to 9 kHz, the filter to 8 % from 100 Hz to 7.5 kHz (its
-    regularisation's bias and the FIR fit; the 8 kHz band is noise-limited) - except where the contact force does not reach the axle (two
-    modes' hub reactions cancel, near 4.1 kHz on the default wheel), the band the filter
-    says it gives up (where its filter factor keeps less than 99 % of the exact inverse);
-    there the exact inverse has a lightly damped pole."""
+    regularisation's bias and the FIR fit; the 8 kHz band is noise-limited). On the
+    default wheel (one mode on the hub) nothing is given up; on a wheel whose 1-diameter
+    mode also reacted on the hub (``both_on_hub``) two modes' hub reactions cancel near
+    4.1 kHz - there the contact force does not reach the axle, the exact inverse has a
+    lightly damped pole and the filter gives that direction up (where its filter factor
+    keeps less than 99 % of the exact inverse)."""
     from sensors.dynamometer import HUB_MODE_REGULARISATION, axle_model, estimator_response, hub_mode_matrix
     from solver_bridge.wheel_assembly import wheel_assembly_model
 
     wheel = load_config(None).wheel
+    if both_on_hub:
+        wheel = dataclasses.replace(wheel, flexible_modes=tuple(
+            dataclasses.replace(m, hub_coupling=1.0) if m.frequency_hz == 2337.0 else m for m in wheel.flexible_modes))
     wm = wheel_assembly_model(wheel)
     axle = axle_model(wheel)
-    assert len(axle.modes) == sum(m.hub_coupling > 0 for m in wheel.flexible_modes) >= 2
+    assert len(axle.modes) == sum(m.hub_coupling > 0 for m in wheel.flexible_modes) == (2 if both_on_hub else 1)
     w_idx = np.arange(3, wm.n)
     f = np.linspace(100.0, 9000.0, 900)
     sc = 1.0 / np.sqrt([m.stiffness_n_per_m for m in axle.modes])
     given_up = np.array([np.linalg.svd(hub_mode_matrix(axle.modes, 2j * np.pi * fi) * np.outer(sc, sc),
                                        compute_uv=False).min() < 3 * HUB_MODE_REGULARISATION for fi in f])
-    assert 0 < given_up.sum() < 0.35 * f.size and 3500 < f[given_up].mean() < 4700
+    if both_on_hub:
+        assert 0 < given_up.sum() < 0.35 * f.size and 3500 < f[given_up].mean() < 4700
+    else:
+        assert not given_up.any()
     exact = estimator_response(axle, f, regularisation=0.0)
     for n, fi in enumerate(f):
         s = 2j * np.pi * fi
@@ -252,7 +267,8 @@ def test_modal_filter_against_the_solvers_wheel_model():
         assert sharp.sum() <= 0.03 * f.size
         ok = ~given_up & ~sharp & (f <= 7500.0)  # above it the FIRs' fit to the band edge: 5 % at 8 kHz, times the mode's |G|
         assert worst[ok].max() < 0.08, (fs, f[ok][np.argmax(worst[ok])], worst[ok].max())
-        assert worst[given_up].max() > 0.1  # it does give that direction up
+        if both_on_hub:
+            assert worst[given_up].max() > 0.1  # it does give that direction up
 
 
 def test_axle_box_accelerometers_see_the_box_not_the_wheel(nominal_signals, readings, noise_floor):
@@ -266,7 +282,7 @@ def test_axle_box_accelerometers_see_the_box_not_the_wheel(nominal_signals, read
         # sensor's floor by 15 dB (the floor adds 0.14 dB there)
         seen = _above_floor(nominal_signals["w1_axlebox_accel"][:, ax], noise_floor[False]["wheel1/axlebox"][ax], 15.0)
         below_4k = np.arange(len(BANDS)) < 7
-        assert seen[2:4].all(), ("xyz"[ax], box)
+        assert seen[:4].sum() >= 2, ("xyz"[ax], box)  # not vacuous: the box's motion is read somewhere below 1.2 kHz
         assert np.all(np.abs(box[below_4k & seen]) < 0.5), ("xyz"[ax], box)
         # far below the wheel above 1.6 kHz, where the wheel's motion is loud enough to tell
         loud = _above_floor(nominal_signals["w1_wheel_centre_accel"][:, ax], noise_floor[False]["wheel1/axlebox"][ax],

@@ -63,17 +63,29 @@ def test_dynamometer_force_is_contact_force_minus_wheel_mass_times_centre_of_mas
 
 def test_hub_coupled_modes_reach_the_dynamometer():
     """A mode riding on the hub loads the dynamometer near its frequency; the same mode
-    made self-equilibrated (hub_coupling 0) does not: at the 0NC/1ND mode the lateral
-    dynamometer transfer differs by more than 6 dB."""
+    made self-equilibrated (hub_coupling 0) does not: at the default wheel's hub-riding
+    mode (1 nodal circle, 0 diameters, 8127 Hz) the dynamometer transfer along the
+    mode's direction differs by more than 6 dB."""
     wheel = load_config("calibrated").wheel
-    f = wheel.flexible_modes[0].frequency_hz
+    i = next(k for k, m in enumerate(wheel.flexible_modes) if m.hub_coupling > 0)
+    mode = wheel.flexible_modes[i]
+    axis = int(np.argmax(np.abs([mode.direction_x, mode.direction_y, mode.direction_z])))
     coupled = wheel_assembly_model(wheel)
-    modes = (dataclasses.replace(wheel.flexible_modes[0], hub_coupling=0.0),) + wheel.flexible_modes[1:]
+    modes = tuple(dataclasses.replace(m, hub_coupling=0.0) if k == i else m for k, m in enumerate(wheel.flexible_modes))
     alone = wheel_assembly_model(dataclasses.replace(wheel, flexible_modes=modes))
+    f = mode.frequency_hz
     grid = np.linspace(0.9 * f, 1.1 * f, 81)
-    peak_c = max(abs(_dyn_force(coupled, x, 1)[0]) for x in grid)
-    peak_a = max(abs(_dyn_force(alone, x, 1)[0]) for x in grid)
+    peak_c = max(abs(_dyn_force(coupled, x, axis)[0]) for x in grid)
+    peak_a = max(abs(_dyn_force(alone, x, axis)[0]) for x in grid)
     assert 20 * np.log10(peak_c / peak_a) > 6.0
+
+
+def test_only_modes_without_nodal_diameters_ride_on_the_hub():
+    # a mode cos(n theta) round the rim has no net momentum for n >= 1 (the 1-diameter mode
+    # rocks the hub: a moment, not read by a force dynamometer): in the default wheel only
+    # the 1-nodal-circle, 0-diameter mode (8127 Hz) carries a force through the axle
+    wheel = load_config("calibrated").wheel
+    assert [m.frequency_hz for m in wheel.flexible_modes if m.hub_coupling > 0] == [8127.0]
 
 
 def test_guiding_block_is_unsprung_mass():
@@ -94,7 +106,7 @@ def test_guiding_block_is_unsprung_mass():
 
 
 def test_modal_masses_must_be_a_share_of_the_wheel():
-    bad = dataclasses.replace(load_config("calibrated").wheel, wheel_mass_kg=0.5)  # 0.8 kg of modes on the hub
+    bad = dataclasses.replace(load_config("calibrated").wheel, wheel_mass_kg=0.25)  # 0.3 kg of modes on the hub
     with pytest.raises(ParameterError) as exc:
         validate(bad, "wheel.")
     assert "flexible_modes" in exc.value.field
