@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 from numba import njit
 
-from sensors.noise import FN, KN, WN, channel_states, normal
+from sensors.noise import channel_states, draw_into
 from solver_bridge.schema import ParameterError, param
 
 ANALYSIS_BAND_HZ = 10_000.0
@@ -183,11 +183,10 @@ def _chain(srcs, source_of, column_of, n, sos, zi, phase, dec, sens, offset, noi
     ns = sos.shape[0]
     m = value.shape[0]
     # the noise floor first, channel by channel (each channel its own stream)
-    noise = np.zeros((m, nc))
+    noise = np.zeros((nc, m))
     for k in range(nc):
         if noise_rms[k] > 0.0:
-            for j in range(m):
-                noise[j, k] = noise_rms[k] * normal(noise_state, k, KN, WN, FN)
+            draw_into(noise_state, k, noise[k], noise_rms[k])
     lo = float(code_min)
     hi = float(code_max)
     inv_lsb = 1.0 / lsb
@@ -229,7 +228,7 @@ def _chain(srcs, source_of, column_of, n, sos, zi, phase, dec, sens, offset, noi
     # volts, noise floor and the ADC, over the whole decimated block
     for j in range(m):
         for k in range(nc):
-            raw = np.floor(value[j, k] * gain[k] + (offset[k] + noise[j, k]) * inv_lsb[k] + 0.5)
+            raw = np.floor(value[j, k] * gain[k] + (offset[k] + noise[k, j]) * inv_lsb[k] + 0.5)
             q = min(max(raw, lo), hi)
             clipped[j, k] = q != raw
             code[j, k] = np.int64(q)

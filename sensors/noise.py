@@ -91,6 +91,53 @@ def normal(state: NDArray[np.uint64], c: int, kn: NDArray[np.float64], wn: NDArr
         iz = hz & 127
 
 
+@njit(cache=True, inline="always")
+def _mix(s):
+    """splitmix64's output for the advanced state ``s``."""
+    z = s
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
+
+
+@njit(cache=True)
+def draw_into(state: NDArray[np.uint64], c: int, out: NDArray[np.float64], scale: float) -> None:
+    """out[j] = scale * channel ``c``'s next draws: the same stream as :func:`normal`,
+    with the state held in a register through the loop (state[c] written back once)."""
+    gold = np.uint64(0x9E3779B97F4A7C15)
+    s = state[c]
+    for j in range(out.size):
+        s = s + gold
+        hz = np.int64(_mix(s) >> np.uint64(32)) - 2147483648
+        iz = hz & 127
+        while True:
+            if abs(hz) < KN[iz]:
+                x = hz * WN[iz]
+                break
+            x = hz * WN[iz]
+            if iz == 0:  # the base strip's tail beyond r
+                while True:
+                    s = s + gold
+                    u1 = (float(_mix(s) >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
+                    s = s + gold
+                    u2 = (float(_mix(s) >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
+                    x = -math.log(u1) / _R
+                    y = -math.log(u2)
+                    if y + y >= x * x:
+                        break
+                x = _R + x if hz > 0 else -_R - x
+                break
+            s = s + gold
+            u = (float(_mix(s) >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
+            if FN[iz] + u * (FN[iz - 1] - FN[iz]) < math.exp(-0.5 * x * x):
+                break
+            s = s + gold
+            hz = np.int64(_mix(s) >> np.uint64(32)) - 2147483648
+            iz = hz & 127
+        out[j] = scale * x
+    state[c] = s
+
+
 def channel_states(seed: int, n_channels: int) -> NDArray[np.uint64]:
     """Independent starting states per channel, from one seed."""
     ss = np.random.SeedSequence(seed)
