@@ -329,18 +329,21 @@ def _second_difference_fit(fs_hz: float, target: NDArray[np.complex128], f: NDAr
 
 
 def hub_mode_firs(fs_hz: float, modes: tuple[HubMode, ...], band_hz: float,
-                  regularisation: float = HUB_MODE_REGULARISATION) -> tuple[NDArray[np.float64], int]:
+                  regularisation: float = HUB_MODE_REGULARISATION,
+                  tolerance: float = 2e-3) -> tuple[NDArray[np.float64], int]:
     """FIRs (n_modes, n_modes, taps) and their delay D (samples) for the modes'
     accelerations s^2 eta = s^2 A^-1 rhs (:func:`hub_mode_inverse`): each entry a second
-    difference times a least-squares FIR spanning ``HUB_MODE_FIR_S``, delayed by half
-    of it (the inverse is partly anti-causal: A has a zero in the right half-plane
-    wherever two modes' reactions on the hub can cancel). Inside the band the filter
-    gives up (the scaled A's smallest singular value under twice the regularisation)
-    the fit weighs 1 %: the regularised target there is steep, and whatever a short FIR
-    does with it would otherwise leak into the bands around."""
+    difference times a least-squares FIR, centred on its delay (the inverse is partly
+    anti-causal: A has a zero in the right half-plane wherever two modes' reactions on
+    the hub can cancel); the shortest length (in steps of 8 taps, at most
+    ``HUB_MODE_FIR_S``) whose every entry is within ``tolerance`` of its largest value
+    in band where the filter keeps the inverse. One mode on the hub needs few taps
+    (s^2 / (k + c s) is smooth); two that can cancel need the whole span. Inside the
+    band the filter gives up (the scaled A's smallest singular value under twice the
+    regularisation) the fit weighs 1 %: the regularised target there is steep, and
+    whatever a short FIR does with it would otherwise leak into the bands around."""
     nm = len(modes)
-    length = max(8, int(round(HUB_MODE_FIR_S * fs_hz)))
-    delay = length // 2
+    longest = max(8, int(round(HUB_MODE_FIR_S * fs_hz)))
     f = np.linspace(0.0, 0.5 * fs_hz, 3001)[1:]
     target = np.array([(2j * np.pi * fi) ** 2 * hub_mode_inverse(modes, 2j * np.pi * fi, regularisation) for fi in f])
     sc = 1.0 / np.sqrt(np.array([m.stiffness_n_per_m for m in modes]))
@@ -348,11 +351,24 @@ def hub_mode_firs(fs_hz: float, modes: tuple[HubMode, ...], band_hz: float,
                      for fi in f])
     inband = f <= min(1.05 * band_hz, 0.5 * fs_hz)
     weight = np.where(inband, 1.0, 1e-3) * np.where(smin < 2.0 * regularisation, 0.01, 1.0)
-    taps = np.zeros((nm, nm, length + 2))
-    for k in range(nm):
-        for j in range(nm):
-            taps[k, j] = _second_difference_fit(fs_hz, target[:, k, j], f, delay, length, weight)
-    return taps, delay
+    kept = (f <= band_hz) & (smin >= 3.0 * regularisation)
+    w = 2 * np.pi * f[kept] / fs_hz
+    best = None
+    for length in list(range(8, longest, 8)) + [longest]:
+        delay = length // 2
+        taps = np.zeros((nm, nm, length + 2))
+        worst = 0.0
+        for k in range(nm):
+            for j in range(nm):
+                taps[k, j] = _second_difference_fit(fs_hz, target[:, k, j], f, delay, length, weight)
+                got = np.exp(-1j * np.outer(w, np.arange(length + 2))) @ taps[k, j]
+                want = target[kept, k, j] * np.exp(-1j * w * delay)
+                worst = max(worst, float(np.abs(got - want).max() / max(np.abs(want).max(), 1e-300)))
+        if best is None or worst < best[0]:
+            best = (worst, taps, delay)
+        if worst <= tolerance:
+            break
+    return best[1], best[2]
 
 
 class InertiaCompensation:
