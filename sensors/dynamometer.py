@@ -39,9 +39,9 @@ phase, and above it the correction's growing gain on the DAQ's noise floor is cu
 A wheel whose flexible modes ride on the hub (the default wheel's 1-nodal-circle,
 0-diameter mode at 8127 Hz) puts their reaction through the axle too: a rigid-wheel
 filter then misses the rim's own inertia (7-11 dB vertically at 5-8 kHz on the default
-rig). The filter
-models them as the wheel model does - rim masses m_j on springs k_j + c_j s riding on
-the hub along e_j - and eliminates the contact force from their equations:
+rig). The filter models them as the wheel model does - rim masses m_j on springs
+k_j + c_j s riding on the hub along e_j - and eliminates the contact force from their
+equations:
 
     a_hub = a_box + R(s) F_dyn                      (the first stage, per axis)
     A(s) eta = E^T F_dyn + (m E^T - B^T) a_hub      (:func:`hub_mode_matrix`)
@@ -51,7 +51,11 @@ s^2 A^-1 is an n_modes x n_modes FIR matrix fitted like r (:func:`hub_mode_firs`
 Where two modes' reactions on the hub cancel (A singular: 4.1 kHz, a direction in the
 y-z plane, on a wheel whose 1-diameter mode also reacted on the hub) the contact force
 does not reach the axle at all; the inverse is regularised there
-(:func:`hub_mode_inverse`) and that direction given up.
+(:func:`hub_mode_inverse`) and that direction given up. The band limit is applied once
+per axis to the sum (folded: it is symmetric); the whole path's delay is the same at
+every frequency, D + D_modes plus half the band limit's length
+(:attr:`InertiaCompensation.delay_samples`; :meth:`InertiaCompensation.delay_s`
+measures it from the path's phase: 0.98 ms at 25.6 kHz, 0.33 ms at 51.2 kHz).
 
 Where nothing can do better (and the twin shows it, BENCHMARKS.md):
 
@@ -59,8 +63,7 @@ Where nothing can do better (and the twin shows it, BENCHMARKS.md):
   through the stiff axle, (w / w_axle)^2 smaller, so the dynamometer's noise floor is
   amplified by that factor (the compensated floor over the raw one: about +25 dB in the
   5 kHz 1/3-octave band, +29 to +33 dB at 8 kHz; +14 dB below 2 kHz from the
-  axle-box accelerometers' floor times the mass; laterally from 3 kHz also the hub
-  modes' inverse): physics, not the filter.
+  axle-box accelerometers' floor times the mass): physics, not the filter.
 - At the wheel-on-box resonance the contact force is a few per cent of F_dyn (the
   rest is the wheel's inertia): the compensated level there is set by the axle's
   damping and frequency as the modal test gave them, which no signal measured in
