@@ -741,8 +741,10 @@ def cmd_gap(args: argparse.Namespace) -> int:
     summary = write_report(d, out, str(args.measured), args.config or "default", names)
     if args.json:
         print(json.dumps({k: summary[k] for k in ("selected", "explained", "held_out_shrinkage", "where", "unexplained",
-                                                  "timing_s", "twin_runs")}, default=float))
+                                                  "findings", "timing_s", "twin_runs")}, default=float))
     else:
+        for f in d.findings:
+            print(f"check ({f.kind}, {f.channel}): {f.message}")
         if d.selected:
             for c in d.selected:
                 ps = ", ".join(f"{k} = {v:.4g} +- {c.uncertainty.get(k, float('nan')):.2g}" for k, v in c.params.items())
@@ -750,6 +752,8 @@ def cmd_gap(args: argparse.Namespace) -> int:
                       f"{c.chi2_held_before:.0f} -> {c.chi2_held_after:.0f}")
             if d.shrinkage_held is not None:
                 print(f"held-out gap shrinkage {100 * d.shrinkage_held:.0f} %")
+        elif any(f.blocks_fitting for f in d.findings):
+            print("no effect fitted: the data's operating condition is not the file's (checks above)")
         else:
             print("no candidate explains a significant gap")
         for u in d.unexplained[:10]:

@@ -253,6 +253,7 @@ class Diagnosis:
     twin_after_features: NDArray[np.float64] | None = field(repr=False, default=None)
     characteristic: list[dict[str, Any]] = field(default_factory=list)
     held_ok: NDArray[np.bool_] | None = field(repr=False, default=None)  # flat: the held-out half saw the cell
+    findings: list[Any] = field(default_factory=list)  # twin.gap.checks.Finding: the checks before any fit
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -269,6 +270,7 @@ class Diagnosis:
             "characteristic_bands": self.characteristic,
             "timing_s": self.timing_s,
             "twin_runs": self.n_runs,
+            "findings": [f.as_dict() for f in self.findings],
         }
 
 
@@ -347,6 +349,13 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
     # effects the configuration already switches on are part of the twin, not candidates
     names = [n for n in names if n not in cfg.effects]
     check_condition(measured, cfg, measured.path or "measured recording")
+    from twin.gap.checks import data_findings
+
+    findings = data_findings(measured, cfg)
+    for f in findings:
+        say(f"check: {f.message}")
+    if any(f.blocks_fitting for f in findings):
+        names = []  # the twin would run at another condition than the data's: report that, fit nothing
     circ, n_sl = cfg.track.layout.circumference_m, cfg.track.layout.n_sleepers
     meas = features_of(measured, cfg)
     D = measured.duration_s
@@ -528,7 +537,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         timing["total_s"] = time.perf_counter() - t_all
         return Diagnosis(layout, selected, ranking, zB, z_after, y_all - mu, gap_after, shrink, by_ch, unexplained,
                          where, timing, runs.n_runs - n_runs0 + 1 + (1 if selected and verify else 0), y_all, mu,
-                         twin_after, charac, okB)
+                         twin_after, charac, okB, findings)
     finally:
         if session is None:
             sess.close()
