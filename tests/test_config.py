@@ -119,3 +119,25 @@ def test_a_partial_table_keeps_the_parents_defaults(tmp_path):
     got = cfg.track.fastening.clipped
     assert got.k_z_n_per_m == 3.2e8
     assert (got.k_x_n_per_m, got.k_y_n_per_m, got.c_z_ns_per_m) == (ref.k_x_n_per_m, ref.k_y_n_per_m, ref.c_z_ns_per_m)
+
+
+def test_a_missing_clip_on_a_sleeper_without_one_is_a_one_line_error(tmp_path):
+    # [effects.missing_clip] on an unclipped sleeper: named at load, exit 2 from the CLI
+    # (it was a traceback and exit 1 when the effect was applied)
+    import subprocess
+    import sys
+
+    from twin.config import config_from_toml
+
+    clipped = load_config(None).track.layout.clipped_sleepers
+    bare = next(s for s in range(1, 101) if s not in clipped)
+    with pytest.raises(ConfigError, match=f"effects.missing_clip.sleeper: sleeper {bare} has no clip"):
+        config_from_toml(f"[effects.missing_clip]\nsleeper = {bare}\n")
+    assert config_from_toml(f"[effects.missing_clip]\nsleeper = {clipped[0]}\n").effects == {
+        "missing_clip": {"sleeper": float(clipped[0])}}
+    f = tmp_path / "clip.toml"
+    f.write_text(f"[effects.missing_clip]\nsleeper = {bare}\n")
+    r = subprocess.run([sys.executable, "-m", "twin.cli", "simulate", "--config", str(f), "--duration", "0.1",
+                        "--out", str(tmp_path / "o.npz")], capture_output=True, text=True)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "effects.missing_clip.sleeper" in r.stderr and not (tmp_path / "o.npz").exists()

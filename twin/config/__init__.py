@@ -153,7 +153,14 @@ def config_from_toml(text: str, source: str = "<config>") -> RigConfig:
         validate(cfg)
     except ParameterError as exc:
         raise ConfigError(f"{source}: {exc.field}: {exc.reason}") from None
-    return dataclasses.replace(cfg, effects=check_effects(effects, source))
+    eff = check_effects(effects, source)
+    if "missing_clip" in eff:  # the rig's own clips: a sleeper without one cannot lose it
+        s = int(round(eff["missing_clip"]["sleeper"]))
+        clipped = cfg.track.layout.clipped_sleepers
+        if s not in clipped:
+            raise ConfigError(f"{source}: effects.missing_clip.sleeper: sleeper {s} has no clip to lose (clipped: "
+                              f"{', '.join(map(str, clipped))})")
+    return dataclasses.replace(cfg, effects=eff)
 
 
 def spans_from_toml(text: str) -> list[float]:
