@@ -118,3 +118,17 @@ def test_the_diagnosis_reports_a_preload_mismatch_and_fits_nothing(tmp_path, _se
     assert [f.kind for f in d.findings] == ["preload"]
     assert "-5.0 %" in d.findings[0].message
     assert d.selected == [] and d.summary()["findings"][0]["blocks_fitting"]
+
+
+def test_the_sleeper_passing_line_witnesses_the_speed():
+    # a position channel made from the stated speed (as an import might) but a sleeper-
+    # passing line 3 % low in both dynamometers: the line is the speed
+    cfg, rec = _record(seconds=8.0)
+    span = cfg.track.layout.circumference_m / cfg.track.layout.n_sleepers
+    t = np.arange(rec.n) / FS
+    f_line = 0.97 * cfg.condition.speed_m_per_s / span
+    for k in (1, 2):
+        rec.channels[f"wheel{k}/dynamometer/Z"] = rec.channels[f"wheel{k}/dynamometer/Z"] + 60 * np.sin(2 * np.pi * f_line * t)
+    f = data_findings(rec, cfg)
+    assert [x.kind for x in f] == ["speed"] and f[0].evidence["by"] == "sleeper-passing line"
+    assert abs(f[0].evidence["speed_m_per_s"] / cfg.condition.speed_m_per_s - 0.97) < 0.003

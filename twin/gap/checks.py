@@ -1,8 +1,8 @@
 """Checks a recording passes before any effect is fitted (issue 19, scope 2).
 
 The operating condition read from the data itself - the static wheel load from the
-dynamometers' mean Z, the speed from the position channel's slope - against the one the
-file states, and the instruments' health: a dead channel, dropouts (the same value held
+dynamometers' mean Z, the speed from the sleeper-passing line and the position channel's
+slope - against the one the file states, and the instruments' health: a dead channel, dropouts (the same value held
 for a run of samples), clipping (many samples on the channel's extreme), mains lines (narrow
 50/60 Hz harmonics), the dynamometer's static directions (Z carries the load, positive;
 X the braking force, against the torque's sign) and one wheel's Z off against the other.
@@ -26,6 +26,7 @@ from twin.gap.record import Record
 
 PRELOAD_TOLERANCE = 0.02  # the twin's mean Fz is the preload to 0.1 %; the rig's static load is set to ~1 %
 SPEED_TOLERANCE = 0.01  # the position channel's slope over a 10 s record: to 0.01 %
+LINE_TOLERANCE = 0.015  # the sleeper-passing line of a 4 s twin record: to 0.1 %
 GAIN_TOLERANCE = 0.02  # one wheel's static Z against the other's
 DROPOUT_S = 1e-3  # a held value this long in a channel with noise is a dropout
 MAINS_PROMINENCE_DB = 12.0
@@ -81,6 +82,16 @@ def condition_findings(rec: Record, cfg: RigConfig) -> list[Finding]:
                                {"mean_n": means, "preload_n": preload}, blocks_fitting=True))
     speed = _stated(rec, cfg, "speed_m_per_s")
     circ = cfg.track.layout.circumference_m
+    lines = sleeper_passing_speeds(rec, cfg, speed)
+    if lines and all(abs(v / speed - 1.0) > LINE_TOLERANCE for v in lines.values()):
+        v = float(np.mean(list(lines.values())))
+        out.append(Finding("speed", "wheel*/dynamometer/Z",
+                           f"the sleeper-passing line puts the speed at {v:.3f} m/s ({100 * (v / speed - 1):+.1f} %), "
+                           f"the file states {speed:.3f} m/s: simulate the measured condition (--config with that "
+                           "[condition] speed_m_per_s); no effect fitted",
+                           {"speed_m_per_s": v, "stated_m_per_s": speed, "by": "sleeper-passing line",
+                            "per_wheel_m_per_s": lines}, blocks_fitting=True))
+        return out
     for k, arc in sorted(rec.arc_m.items()):
         if arc.size < 10 or speed <= 0:
             continue
@@ -94,6 +105,35 @@ def condition_findings(rec: Record, cfg: RigConfig) -> list[Finding]:
                                "[condition] speed_m_per_s); no effect fitted",
                                {"speed_m_per_s": v, "stated_m_per_s": speed}, blocks_fitting=True))
             break  # one wheel says it: both ride on the same beam
+    return out
+
+
+def sleeper_passing_speeds(rec: Record, cfg: RigConfig, stated_m_per_s: float) -> dict[int, float]:
+    """Per wheel, the speed (m/s) its dynamometer Z's sleeper-passing line gives: the
+    largest spectral line within 15 % of stated speed / mean span, at least 8 dB out of
+    its neighbourhood (0.25 Hz bins, parabolic peak), times the mean span. A witness of
+    the speed independent of the position channel (which an import may have made from
+    the stated speed); wheels without a clear line are left out."""
+    from scipy.signal import welch
+
+    span = cfg.track.layout.circumference_m / cfg.track.layout.n_sleepers
+    f0 = stated_m_per_s / span
+    out: dict[int, float] = {}
+    for k in (1, 2):
+        x = rec.channels.get(f"wheel{k}/dynamometer/Z")
+        if x is None or x.size < int(2 * rec.fs_hz) or f0 <= 0:
+            continue
+        f, p = welch(x - x.mean(), rec.fs_hz, nperseg=min(x.size, int(4 * rec.fs_hz)))
+        sel = np.flatnonzero((f > 0.85 * f0) & (f < 1.15 * f0))
+        if sel.size < 5:
+            continue
+        db = 10 * np.log10(p + 1e-300)
+        i = int(sel[np.argmax(db[sel])])
+        if db[i] - float(np.median(db[sel])) < 8.0 or i in (sel[0], sel[-1]):
+            continue
+        a, b, c = db[i - 1], db[i], db[i + 1]
+        fp = f[i] + 0.5 * (a - c) / (a - 2 * b + c) * (f[1] - f[0])
+        out[k] = float(fp * span)
     return out
 
 
