@@ -200,7 +200,7 @@ def main() -> None:
     off = {label: max(summary[(r, label, ax)][0] for r in (25600.0, 51200.0) for ax in range(3)) for label, _ in variants[1:]}
     broken = [f"{label}: {'XYZ'[ax]} {', '.join(summary[(r, label, ax)][1])} Hz at {r / 1000:g} kHz"
               for label, _ in variants[1:] for r in (25600.0, 51200.0) for ax in range(3) if summary[(r, label, ax)][1]]
-    from sensors.dynamometer import HUB_MODE_REGULARISATION, hub_mode_matrix
+    from sensors.dynamometer import HUB_MODE_REGULARISATION, hub_mode_conditioning
 
     nlist = "; ".join(f"{r / 1000:g} kHz: " + ", ".join(f"{'XYZ'[ax]} from {NOMINAL[int(np.argmax(noisy_at[r][ax]))]}"
                                                          for ax in range(3) if noisy_at[r][ax].any())
@@ -208,14 +208,12 @@ def main() -> None:
     null = ""
     if point.modes:
         fg = np.linspace(500.0, 10000.0, 9501)
-        sc = 1.0 / np.sqrt([m.stiffness_n_per_m for m in point.modes])
-        smin = np.array([np.linalg.svd(hub_mode_matrix(point.modes, 2j * np.pi * f) * np.outer(sc, sc),
-                                       compute_uv=False).min() for f in fg])
+        smin = hub_mode_conditioning(point.modes, fg)
         given = fg[smin < HUB_MODE_REGULARISATION]
     if point.modes and smin.min() >= 3 * HUB_MODE_REGULARISATION:
         null = (f"- The hub-riding mode{'s' if len(point.modes) > 1 else ''}: the filter inverts "
                 f"{'their' if len(point.modes) > 1 else 'its'} equations with the contact force eliminated "
-                f"(`hub_mode_matrix`); on this wheel no direction is given up (the scaled matrix's smallest singular "
+                f"(`hub_mode_matrix`, `hub_mode_conditioning`); on this wheel no direction is given up (the scaled matrix's smallest singular "
                 f"value {20 * np.log10(smin.min()):.0f} dB at least). With two modes on the hub whose reactions can "
                 "cancel (a wheel whose 1-diameter mode also reacted on the hub: 4.1 kHz, one direction in the y-z "
                 "plane), the contact force there does not reach the axle at all and the filter gives it up "

@@ -201,6 +201,21 @@ def measured_force(contact_force_n: NDArray[np.float64], wheel_centre_accel_m_s2
     return np.asarray(contact_force_n) - mass_below_kg * np.asarray(wheel_centre_accel_m_s2)
 
 
+def _second_difference_fit(fs_hz: float, target: NDArray[np.complex128], f: NDArray[np.float64], delay: int,
+                           length: int, weight: NDArray[np.float64]) -> NDArray[np.float64]:
+    """FIR r = d2 * u (d2 the exact second difference, so nothing at 0 Hz and on a ramp)
+    with r(w) ~ target(w) exp(-j w delay / fs): u of ``length`` taps by weighted least squares."""
+    w = 2 * np.pi * f
+    T = 1.0 / fs_hz
+    d2 = -((2 * fs_hz * np.sin(w * T / 2)) ** 2) * np.exp(-1j * w * T)
+    goal = target * np.exp(-1j * w * delay * T) / d2
+    E = np.exp(-1j * np.outer(w * T, np.arange(length))) * weight[:, None]
+    A = np.vstack([E.real, E.imag])
+    b = np.concatenate([(goal * weight).real, (goal * weight).imag])
+    u = np.linalg.lstsq(A, b, rcond=None)[0]
+    return np.convolve(np.array([1.0, -2.0, 1.0]) * fs_hz**2, u)
+
+
 def relative_motion_fir(fs_hz: float, k_n_per_m: float, c_ns_per_m: float, band_hz: float,
                         max_taps: int = 31) -> tuple[NDArray[np.float64], int]:
     """FIR r and its delay D (samples) with r(w) ~ R(w) exp(-j w D / fs), R = s^2 / (k + c s):
@@ -213,18 +228,12 @@ def relative_motion_fir(fs_hz: float, k_n_per_m: float, c_ns_per_m: float, band_
     w = 2 * np.pi * f
     T = 1.0 / fs_hz
     R = -(w**2) / (k_n_per_m + 1j * c_ns_per_m * w)
-    d2 = -((2 * fs_hz * np.sin(w * T / 2)) ** 2) * np.exp(-1j * w * T)
     inband = f <= min(1.05 * band_hz, 0.5 * fs_hz)
     weight = np.where(inband, 1.0, 1e-3) * (1.0 + 30.0 * (f < 3000.0))
     best = None
     for nu in range(5, max_taps + 1, 2):
         d = (nu - 1) // 2 + 1
-        target = R * np.exp(-1j * w * d * T) / d2
-        E = np.exp(-1j * np.outer(w * T, np.arange(nu))) * weight[:, None]
-        A = np.vstack([E.real, E.imag])
-        b = np.concatenate([(target * weight).real, (target * weight).imag])
-        u = np.linalg.lstsq(A, b, rcond=None)[0]
-        r = np.convolve(np.array([1.0, -2.0, 1.0]) * fs_hz**2, u)
+        r = _second_difference_fit(fs_hz, R, f, d, nu, weight)
         H = np.exp(-1j * np.outer(w * T, np.arange(r.size))) @ r
         err = np.abs(H / (R * np.exp(-1j * w * d * T)) - 1.0)
         worst = max(err[f < 3000.0].max() / 1e-3, err[f <= band_hz].max() / 1e-2)
@@ -275,6 +284,15 @@ def hub_mode_matrix(modes: tuple[HubMode, ...], s: complex) -> NDArray[np.comple
     return A
 
 
+def hub_mode_conditioning(modes: tuple[HubMode, ...], f_hz: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The stiffness-scaled A's smallest singular value at each frequency (1 at 0 Hz):
+    how much of the hub-riding modes' reaction reaches the axle in its weakest
+    direction; under the regularisation the filter gives that direction up."""
+    sc = 1.0 / np.sqrt(np.array([m.stiffness_n_per_m for m in modes]))
+    return np.array([np.linalg.svd(hub_mode_matrix(modes, 2j * np.pi * fi) * np.outer(sc, sc), compute_uv=False).min()
+                     for fi in np.atleast_1d(f_hz)])
+
+
 def hub_mode_inverse(modes: tuple[HubMode, ...], s: complex,
                      regularisation: float = HUB_MODE_REGULARISATION) -> NDArray[np.complex128]:
     """A(s)^-1, regularised: in the stiffness-scaled A (the identity at 0 Hz) each
@@ -316,21 +334,6 @@ def estimator_response(axle: AxleModel, f_hz: NDArray[np.float64],
     return out
 
 
-def _second_difference_fit(fs_hz: float, target: NDArray[np.complex128], f: NDArray[np.float64], delay: int,
-                           length: int, weight: NDArray[np.float64]) -> NDArray[np.float64]:
-    """FIR r = d2 * u (d2 the exact second difference, so nothing at 0 Hz and on a ramp)
-    with r(w) ~ target(w) exp(-j w delay / fs): u of ``length`` taps by weighted least squares."""
-    w = 2 * np.pi * f
-    T = 1.0 / fs_hz
-    d2 = -((2 * fs_hz * np.sin(w * T / 2)) ** 2) * np.exp(-1j * w * T)
-    goal = target * np.exp(-1j * w * delay * T) / d2
-    E = np.exp(-1j * np.outer(w * T, np.arange(length))) * weight[:, None]
-    A = np.vstack([E.real, E.imag])
-    b = np.concatenate([(goal * weight).real, (goal * weight).imag])
-    u = np.linalg.lstsq(A, b, rcond=None)[0]
-    return np.convolve(np.array([1.0, -2.0, 1.0]) * fs_hz**2, u)
-
-
 def hub_mode_firs(fs_hz: float, modes: tuple[HubMode, ...], band_hz: float,
                   regularisation: float = HUB_MODE_REGULARISATION,
                   tolerance: float = 2e-3) -> tuple[NDArray[np.float64], int]:
@@ -349,9 +352,7 @@ def hub_mode_firs(fs_hz: float, modes: tuple[HubMode, ...], band_hz: float,
     longest = max(8, int(round(HUB_MODE_FIR_S * fs_hz)))
     f = np.linspace(0.0, 0.5 * fs_hz, 3001)[1:]
     target = np.array([(2j * np.pi * fi) ** 2 * hub_mode_inverse(modes, 2j * np.pi * fi, regularisation) for fi in f])
-    sc = 1.0 / np.sqrt(np.array([m.stiffness_n_per_m for m in modes]))
-    smin = np.array([np.linalg.svd(hub_mode_matrix(modes, 2j * np.pi * fi) * np.outer(sc, sc), compute_uv=False).min()
-                     for fi in f])
+    smin = hub_mode_conditioning(modes, f)
     inband = f <= min(1.05 * band_hz, 0.5 * fs_hz)
     weight = np.where(inband, 1.0, 1e-3) * np.where(smin < 2.0 * regularisation, 0.01, 1.0)
     kept = (f <= band_hz) & (smin >= 3.0 * regularisation)
@@ -427,6 +428,8 @@ class InertiaCompensation:
         self._hist = [(np.zeros((3, lf)), np.zeros((3, d_r)), np.zeros((3, self.delay_m)),
                        np.zeros((nm, self.taps_m.shape[2] - 1)), np.zeros((3, self.band.size - 1)))
                       for _ in range(n_wheels)]
+        # which axes a compensated axis reads: its own, and those its wheel's hub modes couple it to
+        self.reads = (np.abs(self.reaction.T) @ np.abs(self.e) > 0) | np.eye(3, dtype=bool)
         self.hist_clip = np.zeros((3 * n_wheels, lf + self.taps_m.shape[2] + self.band.size), np.bool_)
         self.started = False
 
@@ -516,7 +519,6 @@ class InertiaCompensation:
         out = (cs[L + 1:L + 1 + n] - cs[:n]) > 0
         self.hist_clip[:] = ext[ext.shape[0] - L:].T.astype(np.bool_)
         if self.e.shape[0]:  # axis a reads axis b where a mode moves along both
-            reads = (np.abs(self.reaction.T) @ np.abs(self.e) > 0) | np.eye(3, dtype=bool)
-            out = np.hstack([out[:, 3 * w:3 * w + 3].astype(np.int64) @ reads.T.astype(np.int64) > 0
+            out = np.hstack([out[:, 3 * w:3 * w + 3].astype(np.int64) @ self.reads.T.astype(np.int64) > 0
                              for w in range(self.n_wheels)])
         return out

@@ -47,51 +47,6 @@ KN, WN, FN = _tables()
 
 
 @njit(cache=True, inline="always")
-def _next64(state, c):
-    s = state[c] + np.uint64(0x9E3779B97F4A7C15)
-    state[c] = s
-    z = s
-    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    return z ^ (z >> np.uint64(31))
-
-
-@njit(cache=True, inline="always")
-def _int32(state, c):
-    """A signed 32-bit draw (the ziggurat's hz)."""
-    return np.int64(_next64(state, c) >> np.uint64(32)) - 2147483648
-
-
-@njit(cache=True, inline="always")
-def _uniform(state, c):
-    """Uniform on (0, 1)."""
-    return (float(_next64(state, c) >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
-
-
-@njit(cache=True, inline="always")
-def normal(state: NDArray[np.uint64], c: int, kn: NDArray[np.float64], wn: NDArray[np.float64],
-           fn: NDArray[np.float64]) -> float:
-    """One standard normal draw from channel ``c``'s stream (state[c] advanced)."""
-    hz = _int32(state, c)
-    iz = hz & 127
-    while True:
-        if abs(hz) < kn[iz]:
-            return hz * wn[iz]
-        x = hz * wn[iz]
-        if iz == 0:  # the base strip's tail beyond r, by Marsaglia's exponential method
-            while True:
-                x = -math.log(_uniform(state, c)) / _R
-                y = -math.log(_uniform(state, c))
-                if y + y >= x * x:
-                    break
-            return _R + x if hz > 0 else -_R - x
-        if fn[iz] + _uniform(state, c) * (fn[iz - 1] - fn[iz]) < math.exp(-0.5 * x * x):
-            return x
-        hz = _int32(state, c)
-        iz = hz & 127
-
-
-@njit(cache=True, inline="always")
 def _mix(s):
     """splitmix64's output for the advanced state ``s``."""
     z = s
@@ -102,8 +57,8 @@ def _mix(s):
 
 @njit(cache=True)
 def draw_into(state: NDArray[np.uint64], c: int, out: NDArray[np.float64], scale: float) -> None:
-    """out[j] = scale * channel ``c``'s next draws: the same stream as :func:`normal`,
-    with the state held in a register through the loop (state[c] written back once)."""
+    """out[j] = scale * channel ``c``'s next standard normal draws (state[c] advanced),
+    the state held in a register through the loop and written back once."""
     gold = np.uint64(0x9E3779B97F4A7C15)
     s = state[c]
     for j in range(out.size):
@@ -147,7 +102,5 @@ def channel_states(seed: int, n_channels: int) -> NDArray[np.uint64]:
 @njit(cache=True)
 def fill_normal(state: NDArray[np.uint64], out: NDArray[np.float64]) -> None:
     """out[:, c] = channel c's next draws (for tests and callers outside the DAQ loop)."""
-    n, nc = out.shape
-    for c in range(nc):
-        for i in range(n):
-            out[i, c] = normal(state, c, KN, WN, FN)
+    for c in range(out.shape[1]):
+        draw_into(state, c, out[:, c], 1.0)
