@@ -45,6 +45,11 @@ from solver_bridge.wheel_assembly import WheelAssemblyModel, wheel_assembly_mode
 JOINT_RAMP_M = 0.05  # lumped modes: distance from a joint over which its partial coherence is phased in
 KNOT_M = 5e-4  # mode-shape knots along the rail (linear in between; finer knots keep the kinks below the step error)
 N_WHEELS = 2
+# output samples per block of every rolling run (``vtrack run``'s solver, ``simulate``,
+# in-process recordings, the gap's twin runs): the kernel's fused steps round a step at a
+# block's end differently from one inside it (1e-9 of the force), so one block length
+# keeps the three bit-identical
+BLOCK_SAMPLES = 5120
 
 
 @dataclass(frozen=True)
@@ -406,6 +411,11 @@ class RollingRun:
         self.energy[11] = 1.0 if energy else 0.0
         self.step = 0
         self.t = 0.0
+        # the contact solve's memory (time_kernel.advance): no Jacobian yet, the force's
+        # history the starting force
+        self.Jinv = np.zeros((N_WHEELS, 3, 3))
+        self.Fprev = self.F.copy()
+        self.Fprev2 = self.F.copy()
         self.contact_loss_samples = np.zeros(N_WHEELS, dtype=np.int64)
         settle = int(round(sim.settle_s * self.fs))
         if settle:
@@ -524,7 +534,9 @@ class RollingRun:
         while done < n_samples:
             n = min(block, n_samples - done)
             nsteps = n * self.sub
-            tsteps = self.t + self.dt * np.arange(1, nsteps + 2)
+            # times from the step count, not a running sum: a run cut into blocks of any
+            # size sees the same roughness at the same step, bit for bit
+            tsteps = self.dt * (self.step + np.arange(1, nsteps + 2))
             rough = np.stack([self.rough_profile_at(k, tsteps) for k in range(N_WHEELS)])
             r_prev = np.stack([self.rough_profile_at(k, np.array([self.t]))[0:1] for k in range(N_WHEELS)])
             r_dt = np.diff(np.concatenate([r_prev, rough[:, :nsteps]], axis=1), axis=1) / self.dt
@@ -554,17 +566,17 @@ class RollingRun:
                 self.ptwo_zw, self.pq, self.pqd, self.pfm, self.pknots, self.psens, self.ltab, self.mtab, self.pitch,
                 self.gq_tab, self.gv_tab, self.praw, self.wts, self.nside, self.rq_tab,
                 self.pbank, self.pact, self.pfrozen, self.joint_arcs, self.pws, self.pwp, self.pnear, self.coherence,
-                JOINT_RAMP_M,
+                JOINT_RAMP_M, self.Jinv, self.Fprev, self.Fprev2,
                 out_f, out_w, out_ab, out_wc, out_arc, out_rail, out_delta, self.energy,
             )
-            t = self.t + np.arange(1, n + 1) / self.fs
-            self.t += n / self.fs
+            t = (self.step // self.sub + np.arange(1, n + 1)) / self.fs
             self.step += nsteps
+            self.t = self.step * self.dt
             done += n
             self.contact_loss_samples += np.sum(out_delta <= 0.0, axis=1)
             yield Block(t, out_f, out_w, out_ab, out_wc, out_arc, out_rail, out_delta)
 
-    def blocks(self, duration_s: float, block_samples: int = 4096) -> Iterator[Block]:
+    def blocks(self, duration_s: float, block_samples: int = BLOCK_SAMPLES) -> Iterator[Block]:
         """Advance ``duration_s`` of output, in blocks of ``block_samples``."""
         if self._rail_csv is not None and self._rail_csv.length_m < self.track.circumference_m - 1e-9:
             need = self.v * (self.t + duration_s)

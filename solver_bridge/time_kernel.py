@@ -998,6 +998,9 @@ def advance(
     # patch), the joints' arcs on the ring, the raw points' bank weights, each
     # oscillator's coherence across a joint and the length over which it applies
     pbank, pact, pfrozen, joints, pws, pwp, pnear, coh, ramp_m,
+    # the contact solve's memory, carried from block to block: each contact's inverse
+    # Jacobian (nw, 3, 3; zeros: build one) and its force one and two steps back (nw, 3)
+    Jinv, Fprev, Fprev2,
     # outputs
     out_f, out_wacc, out_abacc, out_wcacc, out_arc, out_rail, out_delta,
     energy,
@@ -1016,7 +1019,8 @@ def advance(
     J; 4-10 its scratch; 11: 1 to keep it), the contact solver's mean iterations (2) and
     Jacobian rebuilds (3) per solve in this call, and (12 + k) wheel k's count of
     contact solves that stopped at MAX_CONTACT_ITER without meeting the tolerance
-    (accumulated over calls)."""
+    (accumulated over calls). ``Jinv``, ``Fprev`` and ``Fprev2`` are updated in place, so
+    a run cut into blocks of any size gives the same samples, bit for bit."""
     nm = q.size
     nw = X.shape[0]
     nx = X.shape[1]
@@ -1029,9 +1033,6 @@ def advance(
     acc5 = np.empty(5)
     res = np.zeros(20)
     work = np.zeros((10, 3))
-    Jinv = np.zeros((nw, 3, 3))  # each contact's inverse Jacobian, carried from step to step
-    Fprev = F.copy()  # the force one and two steps back (a block starts from a constant guess)
-    Fprev2 = F.copy()
     Fn = F.copy()  # the force at the start of the step (the residual flexibility's rate)
     nrq = rq_tab.shape[0]
     Rk = np.zeros((nw, 3, 3))  # the residual flexibility at each contact this step

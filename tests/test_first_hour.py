@@ -449,8 +449,13 @@ def test_the_newcomer_walk_through_the_readme_table(tmp_path, _session_cache):
     ok("can", "--source", "r.mcap", "--log", "can.blf", "--dbc", "sensors.dbc", "--fast")
     ok("import", "can.blf", "--dbc", "sensors.dbc", "--out", "can.mcap")
     ok("can", "--plan")
-    ok("gap", "measured.mcap", "--out", "gap", "--effects", "dynamometer_inertia", "--seeds", "2", "--workers", "1",
-       timeout=900)
+    # the twin's own recording, exported and imported back, diagnosed against the same
+    # twin (the default baseline, the configured twin as `vtrack run` streams it): no gap
+    r = ok("gap", "measured.mcap", "--out", "gap", "--effects", "roughness_level", "--seeds", "2", "--workers", "1",
+           "--json", timeout=900)
+    g = json.loads(r.stdout)
+    assert g["baseline"] == "twin" and g["selected"] == [], g
+    assert "baseline:" in r.stderr  # progress on stderr, --json or not
     assert (d / "gap" / "index.html").exists() and json.loads((d / "gap" / "gap.json").read_text())["channels"]
     ok("gap-bench", "--cases", "1", "--duration", "1", "--workers", "1", "--out", "bench.json", timeout=900)
     assert (d / "bench.json").exists()

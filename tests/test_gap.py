@@ -24,15 +24,19 @@ SEED = 3
 @pytest.fixture(scope="module")
 def cfg():
     # the effect library's physics is checked on the rig it was built on, the published
-    # one (the gap's published-model view); the CLI tests below run the default rig
+    # one, in the gap's published-model view (where the two sensor-side effects are
+    # candidates); the CLI tests below run the default rig
     return load_config("published")
 
 
-def _features(cfg, effects):
+PUBLISHED = "published-model"
+
+
+def _features(cfg, effects, baseline=PUBLISHED):
     from twin.gap.diagnosis import features_of
     from twin.gap.twin_run import twin_record
 
-    rec, _ = twin_record(cfg, effects, DUR, SEED, noise_seed=11)
+    rec, _ = twin_record(cfg, effects, DUR, SEED, noise_seed=11, baseline=baseline)
     return features_of(rec, cfg)
 
 
@@ -158,12 +162,12 @@ def test_roughness_level_raises_the_force_by_its_level(cfg, base):
     assert 6.0 < np.nanmedian(fz[_bands(1000, 5000)]) < 12.0
 
 
-def _measured(cfg, tmp_path, effects, name="m.mcap", duration=2.0, seed=77):
+def _measured(cfg, tmp_path, effects, name="m.mcap", duration=2.0, seed=77, baseline=PUBLISHED):
     from twin.gap.blind import make_measured
 
     p = tmp_path / name
     make_measured(cfg, {"case": 0, "roughness_seed": seed, "noise_seed": 9000, "effect": next(iter(effects), None),
-                        "params": next(iter(effects.values()), {})}, duration, p)
+                        "params": next(iter(effects.values()), {})}, duration, p, baseline)
     return p
 
 
@@ -174,7 +178,8 @@ def test_fitting_recovers_a_planted_parameter(cfg, tmp_path, name, theta, tol):
     from twin.gap.record import load_record
 
     rec = load_record(_measured(cfg, tmp_path, {name: theta}))
-    d = diagnose(rec, cfg, [name, "roughness_level"], n_seeds=2, workers=2)
+    d = diagnose(rec, cfg, [name, "roughness_level"], n_seeds=2, workers=2, baseline=PUBLISHED)
+    assert d.baseline == PUBLISHED
     assert d.selected and d.selected[0].name == name
     (k, v), = theta.items()
     assert abs(d.selected[0].params[k] - v) <= tol  # within 15 % of the prior range from 2 s of data
@@ -188,10 +193,16 @@ def test_gap_command_writes_a_report_and_refuses_bad_input(cfg, tmp_path):
     good = _measured(cfg, tmp_path, {"axle_box_isolation": {"frequency_hz": 500.0}}, duration=1.5)
     out = tmp_path / "rep"
     r = subprocess.run([*VTRACK, "gap", str(good), "--effects", "axle_box_isolation,dynamometer_inertia", "--out",
-                        str(out), "--json", "--seeds", "2"], capture_output=True, text=True, cwd=ROOT, timeout=600)
+                        str(out), "--json", "--seeds", "2", "--baseline", PUBLISHED], capture_output=True, text=True,
+                       cwd=ROOT, timeout=600)
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
-    assert [c["name"] for c in s["selected"]] == ["axle_box_isolation"]
+    assert [c["name"] for c in s["selected"]] == ["axle_box_isolation"] and s["baseline"] == PUBLISHED
+    # against the configured twin (the default) the twin's own axle box is no candidate
+    r = subprocess.run([*VTRACK, "gap", str(good), "--effects", "axle_box_isolation", "--out", str(tmp_path / "t")],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert "axle_box_isolation" in r.stderr and "--baseline published-model" in r.stderr
     for f in ("index.html", "gap.json", "gap_before.png", "gap_after.png", "spectra.png", "ring.png"):
         assert (out / f).stat().st_size > 0
     g = json.loads((out / "gap.json").read_text())
@@ -282,3 +293,48 @@ def test_effects_are_config_and_a_recording_says_which_were_on(tmp_path):
                       ("[effects.axle_box_isolation]\nfrequency_hz = 500.0\n", "body of the wheel-assembly model")):
         with pytest.raises(ConfigError, match=msg):
             config_from_toml(text, "rig.toml")
+
+
+def test_the_gap_baseline_is_the_twin_vtrack_run_records(tmp_path, _session_cache):
+    """One twin: the diagnosis's baseline run (configured twin, no effect) gives the same
+    samples, bit for bit, as the recording ``vtrack run --record`` and ``simulate`` make
+    of the same configuration and seeds - the force through the axle, the axle box's
+    own motion, the configured instrument chain - and the published-model view does not."""
+    import dataclasses
+
+    from twin.gap.record import load_record
+    from twin.gap.twin_run import twin_record
+    from twin.simulated_recording import record_simulation
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("VTRACK_CACHE", str(_session_cache))
+        c = load_config(None)
+        c = dataclasses.replace(c, roughness=dataclasses.replace(c.roughness, seed=21),
+                                daq=dataclasses.replace(c.daq, noise_seed=1234))
+        p = tmp_path / "run.mcap"
+        record_simulation(c, 0.4, p, "run")
+        rec = load_record(p)
+        twin, _ = twin_record(c, {}, 0.4, 21, noise_seed=1234)
+        view, _ = twin_record(c, {}, 0.4, 21, noise_seed=1234, baseline=PUBLISHED)
+    assert sorted(twin.channels) == sorted(rec.channels)
+    for k, v in rec.channels.items():
+        assert np.array_equal(twin.channels[k], v), k
+    for k in (1, 2):
+        assert np.array_equal(twin.arc_m[k], rec.arc_m[k])
+    # the published-model view differs where the twin models more: the dynamometer
+    # (force through the axle against the contact force) and the axle box
+    assert not np.array_equal(view.channels["wheel1/dynamometer/Z"], rec.channels["wheel1/dynamometer/Z"])
+    assert not np.array_equal(view.channels["wheel1/axlebox/Z"], rec.channels["wheel1/axlebox/Z"])
+    assert np.array_equal(view.channels["track/s075/rail/Z"], rec.channels["track/s075/rail/Z"])
+
+
+def test_effects_the_twin_models_are_no_candidates_against_it():
+    from twin.gap.effects import BASELINES, LIBRARY, candidates
+
+    assert BASELINES[0] == "twin"
+    twin = candidates("twin")
+    assert "dynamometer_inertia" not in twin and "axle_box_isolation" not in twin
+    assert set(candidates(PUBLISHED)) == set(LIBRARY)
+    assert all(LIBRARY[n].modelled_by_twin for n in set(LIBRARY) - set(twin))
+    with pytest.raises(ValueError, match="baseline"):
+        candidates("rig")

@@ -114,7 +114,7 @@ def test_the_diagnosis_reports_a_preload_mismatch_and_fits_nothing(tmp_path, _se
         make_measured(low, {"case": 0, "roughness_seed": 5, "noise_seed": 9005, "effect": None, "params": {}}, 1.5, p)
         rec = load_record(p)
         rec.condition["preload_n"] = 4500.0  # what the file says
-        d = diagnose(rec, cfg, ["dynamometer_inertia", "guiding_block_mass", "roughness_level"], n_seeds=2, workers=1)
+        d = diagnose(rec, cfg, ["guiding_block_mass", "roughness_level"], n_seeds=2, workers=1)
     assert [f.kind for f in d.findings] == ["preload"]
     assert "-5.0 %" in d.findings[0].message
     assert d.selected == [] and d.summary()["findings"][0]["blocks_fitting"]

@@ -694,15 +694,19 @@ def cmd_can(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _effect_names(spec: str | None) -> list[str]:
-    from twin.gap.effects import LIBRARY
+def _effect_names(spec: str | None, baseline: str) -> list[str]:
+    from twin.gap.effects import BASELINE_PUBLISHED, LIBRARY, candidates
 
     if spec is None or spec == "all":
-        return list(LIBRARY)
+        return candidates(baseline)
     names = [n.strip() for n in spec.split(",") if n.strip()]
     bad = [n for n in names if n not in LIBRARY]
     if bad or not names:
         raise BadInput(f"--effects: {bad[0] if bad else spec!r} is not in the library ({', '.join(LIBRARY)})")
+    for n in names:
+        if n not in candidates(baseline):
+            raise BadInput(f"--effects: {n}: {LIBRARY[n].modelled_by_twin}, so it is no candidate against the "
+                           f"configured twin (it is one with --baseline {BASELINE_PUBLISHED})")
     return names
 
 
@@ -712,7 +716,7 @@ def cmd_gap(args: argparse.Namespace) -> int:
     from twin.gap.report import write_report
 
     cfg = load_config(args.config)
-    names = _effect_names(args.effects)
+    names = _effect_names(args.effects, args.baseline)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise BadInput(f"{out}: exists and is not a directory")
@@ -730,10 +734,10 @@ def cmd_gap(args: argparse.Namespace) -> int:
         except ImportError:
             raise BadInput("--scheduler needs Dask: pip install 'dask[distributed]'") from None
         executor = Client(args.scheduler)
-    sess = GapSession(cfg, args.workers, executor)
+    sess = GapSession(cfg, args.workers, executor, args.baseline)
     try:
         d = diagnose(rec, cfg, names, n_seeds=args.seeds, session=sess,
-                     progress=None if args.json else (lambda m: print(m, file=sys.stderr)))
+                     progress=lambda m: print(m, file=sys.stderr, flush=True))
     except GapInputError as exc:
         raise BadInput(str(exc)) from None
     finally:
@@ -741,7 +745,7 @@ def cmd_gap(args: argparse.Namespace) -> int:
     summary = write_report(d, out, str(args.measured), args.config or "default", names)
     if args.json:
         print(json.dumps({k: summary[k] for k in ("selected", "explained", "held_out_shrinkage", "where", "unexplained",
-                                                  "findings", "timing_s", "twin_runs")}, default=float))
+                                                  "findings", "baseline", "timing_s", "twin_runs")}, default=float))
     else:
         for f in d.findings:
             print(f"check ({f.kind}, {f.channel}): {f.message}")
@@ -773,7 +777,7 @@ def cmd_gap_bench(args: argparse.Namespace) -> int:
     if args.out and not Path(args.out).parent.is_dir():
         raise BadInput(f"{args.out}: directory {Path(args.out).parent} does not exist")
     s = run_blind_check(cfg, args.cases, args.seed, args.duration, args.workers,
-                        progress=None if args.json else (lambda m: print(m, file=sys.stderr)))
+                        progress=lambda m: print(m, file=sys.stderr, flush=True), baseline=args.baseline)
     if args.out:
         Path(args.out).write_text(json.dumps(s, indent=1, default=str))
     if args.json:
@@ -786,6 +790,9 @@ def cmd_gap_bench(args: argparse.Namespace) -> int:
               f"{f(s['median_heldout_shrinkage_when_right'])}, median parameter error "
               f"{f(s['median_param_error_of_range'])} of the prior range; {s['wall_s']:.0f} s")
     return EXIT_OK
+
+
+BASELINE_CHOICES = ("twin", "published-model")  # twin.gap.effects.BASELINES (not imported: the CLI starts fast)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -945,6 +952,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--workers", type=int, default=2, help="local worker processes for the twin runs (default 2)")
     g.add_argument("--seeds", type=int, default=3, help="roughness seeds of the twin's control band (default 3)")
     g.add_argument("--scheduler", default=None, metavar="ADDR", help="run the twin runs on a Dask scheduler instead")
+    g.add_argument("--baseline", choices=BASELINE_CHOICES, default="twin",
+                   help="the twin the gap is measured against: 'twin', the configured twin as `vtrack run` streams it "
+                        "(default), or 'published-model', the study's FE view (dynamometer = contact force, axle box "
+                        "rigid with the axle)")
     g.add_argument("--json", action="store_true")
     g.set_defaults(func=cmd_gap)
 
@@ -955,6 +966,7 @@ def build_parser() -> argparse.ArgumentParser:
     gb.add_argument("--config", default=None, help=CONFIG_HELP)
     gb.add_argument("--workers", type=int, default=2)
     gb.add_argument("--out", default=None, metavar="F.json", help="also write every case")
+    gb.add_argument("--baseline", choices=BASELINE_CHOICES, default="twin", help="as for `vtrack gap` (default twin)")
     gb.add_argument("--json", action="store_true")
     gb.set_defaults(func=cmd_gap_bench)
 

@@ -24,6 +24,7 @@ import numpy as np
 
 from recordings.block_schema import encode
 from recordings.mcap_file import RecordingWriter, channel_metadata, run_metadata
+from solver_bridge.rolling import BLOCK_SAMPLES
 from solver_bridge.state_wire import unpack
 from twin.bus import DEFAULT_ENDPOINT, control_key, instrument_key, open_session, state_key
 from twin.config import RigConfig, dump_config
@@ -43,7 +44,7 @@ class RunOptions:
     run: str | None = None
     listen: list[str] = field(default_factory=list)
     connect: list[str] = field(default_factory=list)
-    block_samples: int = 5120
+    block_samples: int = BLOCK_SAMPLES
     stall_timeout_s: float = 5.0
     solver_start_timeout_s: float = 120.0
     compensation: bool | None = None

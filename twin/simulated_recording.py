@@ -9,12 +9,13 @@ from pathlib import Path
 
 from recordings.block_schema import encode
 from recordings.mcap_file import RecordingWriter, channel_metadata, run_metadata
+from solver_bridge.rolling import BLOCK_SAMPLES
 from solver_bridge.state_wire import block_arrays
 from twin.config import RigConfig, dump_config
 
 
 def record_simulation(cfg: RigConfig, duration_s: float, out: str | Path, run: str = "sim",
-                      block_samples: int = 5120, effects: dict | None = None) -> dict[str, int]:
+                      block_samples: int | None = None, effects: dict | None = None) -> dict[str, int]:
     """Simulate ``duration_s`` and write the recording; returns samples per instrument."""
     import numpy as np
 
@@ -33,7 +34,7 @@ def record_simulation(cfg: RigConfig, duration_s: float, out: str | Path, run: s
     out = Path(out)
     tmp = out.with_name(out.name + ".part")
     with RecordingWriter(tmp, meta) as w:
-        for b in rr.blocks(duration_s, block_samples):
+        for b in rr.blocks(duration_s, block_samples or BLOCK_SAMPLES):
             for x in stream.blocks(block_arrays(b, cfg.track.layout.sensor_sleeper)):
                 w.write(x.instrument, encode(x), int(round(x.t0_s * 1e9)), channel_metadata(x))
                 counts[x.instrument] = counts.get(x.instrument, 0) + x.values.shape[0]

@@ -27,6 +27,7 @@ import threading
 import time
 from typing import Any
 
+from solver_bridge.rolling import BLOCK_SAMPLES
 from solver_bridge.state_wire import block_arrays, pack
 from twin.bus import control_key, open_session, state_key
 
@@ -91,7 +92,7 @@ class SolverServer:
             req = json.loads(q.payload.to_bytes()) if q.payload is not None else {}
             run = str(req["run"])
             duration = float(req["duration_s"])
-            block = int(req.get("block_samples", 5120))
+            block = int(req.get("block_samples", BLOCK_SAMPLES))
             cfg = config_from_toml(str(req.get("config_toml", "")), "config")
         except ConfigError as exc:
             self._reply(q, {"ok": False, "bad_input": True, "error": str(exc)})

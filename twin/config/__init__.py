@@ -67,9 +67,10 @@ class RigConfig:
     simulation: Simulation = field(default_factory=Simulation)
     daq: DAQSettings = field(default_factory=DAQSettings)
     dynamometer: DynamometerParameters = field(default_factory=DynamometerParameters)
-    # unmodelled effects switched on: name -> parameters (twin.gap.effects.LIBRARY); the
-    # physics ones change the solver's run, dynamometer_inertia sets the mass below the sensor
-    # (otherwise the wheel model's: ``wheel`` is the one source of the assembly's masses)
+    # unmodelled effects switched on: name -> parameters (twin.gap.effects.LIBRARY): the
+    # physics ones change the solver's run, the sensor-side ones the signals before the DAQ;
+    # effects this twin already models are refused (``wheel`` is the one source of the
+    # assembly's masses)
     effects: dict[str, dict[str, float]] = field(default_factory=dict)
 
     def rolling_inputs(self) -> RollingInputs:
@@ -85,8 +86,6 @@ class RigConfig:
         sset = sensor_set or dataclasses.replace(default_sensor_set(), daq=self.daq)
         dyn = self.dynamometer if compensation is None else dataclasses.replace(self.dynamometer, compensation=compensation)
         axle = axle_model(self.wheel)
-        if "dynamometer_inertia" in self.effects:
-            axle = dataclasses.replace(axle, mass_below_kg=self.effects["dynamometer_inertia"]["mass_kg"])
         return Instruments(self.simulation.output_rate_hz, sset, dyn, self.track.layout.sensor_sleeper, axle)
 
 
@@ -169,10 +168,6 @@ def spans_from_toml(text: str) -> list[float]:
     return list(config_from_toml(text).track.layout.spans_m())
 
 
-# effects whose physics the full twin already has as a body or a filter of its own
-_MODELLED_IN_FULL_TWIN = {"axle_box_isolation": "the full twin's axle box is a body of the wheel-assembly model"}
-
-
 def check_effects(effects: object, source: str = "<config>") -> dict[str, dict[str, float]]:
     """``[effects.NAME]`` tables: library effects with their parameters in range."""
     from twin.gap.effects import LIBRARY
@@ -183,9 +178,9 @@ def check_effects(effects: object, source: str = "<config>") -> dict[str, dict[s
     for name, theta in effects.items():
         if name not in LIBRARY:
             raise ConfigError(f"{source}: effects.{name}: unknown effect (library: {', '.join(LIBRARY)})")
-        if name in _MODELLED_IN_FULL_TWIN:
-            raise ConfigError(f"{source}: effects.{name}: {_MODELLED_IN_FULL_TWIN[name]}; the effect exists for "
-                              "`vtrack gap`'s published-model baseline")
+        if LIBRARY[name].modelled_by_twin:  # physics the twin has as a body or a signal path of its own
+            raise ConfigError(f"{source}: effects.{name}: {LIBRARY[name].modelled_by_twin}; the effect exists for "
+                              "`vtrack gap --baseline published-model`")
         if not isinstance(theta, dict):
             raise ConfigError(f"{source}: effects.{name}: expected a table of parameters")
         try:

@@ -21,15 +21,15 @@ from typing import Any
 import numpy as np
 
 from twin.config import RigConfig
-from twin.gap.effects import LIBRARY, OUTSIDE, effect
+from twin.gap.effects import BASELINE_TWIN, LIBRARY, OUTSIDE, candidates, effect
 
 NONE = "none"
 
 
-def draw_cases(n: int, seed: int, cfg: RigConfig) -> list[dict[str, Any]]:
+def draw_cases(n: int, seed: int, cfg: RigConfig, baseline: str = BASELINE_TWIN) -> list[dict[str, Any]]:
     rng = np.random.default_rng(seed)
-    kinds = list(LIBRARY) + [NONE, "outside"]
-    # 10 library effects + none + outside, repeated; the none/outside share is about 1/6
+    kinds = candidates(baseline) + [NONE, "outside"]
+    # the baseline's candidates + none + outside, repeated
     order = [kinds[i % len(kinds)] for i in range(n)]
     rng.shuffle(order)
     cases = []
@@ -52,7 +52,8 @@ def draw_cases(n: int, seed: int, cfg: RigConfig) -> list[dict[str, Any]]:
     return cases
 
 
-def make_measured(cfg: RigConfig, case: dict[str, Any], duration_s: float, path: Path) -> None:
+def make_measured(cfg: RigConfig, case: dict[str, Any], duration_s: float, path: Path,
+                  baseline: str = BASELINE_TWIN) -> None:
     """The case's "measured" recording: the twin with the effect on, written as a rig
     recording marked measured (the effect is not in the file)."""
     from recordings.block_schema import encode
@@ -67,7 +68,7 @@ def make_measured(cfg: RigConfig, case: dict[str, Any], duration_s: float, path:
     eff = {case["effect"]: case["params"]} if case["effect"] else {}
     ch = apply_effects(inputs, eff)
     phys = run_physics(cfg, ch, duration_s)
-    blocks = instrument_blocks(cfg, ch, phys, case["noise_seed"])
+    blocks = instrument_blocks(cfg, ch, phys, case["noise_seed"], baseline)
     meta = {"vtrack.run": run_metadata(f"blind{case['case']}", cfg.rig_name, "measured", 0,
                                        duration_s=str(duration_s),
                                        condition=json.dumps(dataclasses.asdict(inputs.condition)))}
@@ -78,13 +79,13 @@ def make_measured(cfg: RigConfig, case: dict[str, Any], duration_s: float, path:
 
 
 def run_blind_check(cfg: RigConfig, n_cases: int, seed: int, duration_s: float = 4.0, workers: int = 2,
-                    progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+                    progress: Callable[[str], None] | None = None, baseline: str = BASELINE_TWIN) -> dict[str, Any]:
     from twin.gap.diagnosis import GapSession, diagnose
     from twin.gap.record import load_record
 
     say = progress or (lambda _m: None)
-    cases = draw_cases(n_cases, seed, cfg)
-    sess = GapSession(cfg, workers)
+    cases = draw_cases(n_cases, seed, cfg, baseline)
+    sess = GapSession(cfg, workers, baseline=baseline)
     rows = []
     t0 = time.perf_counter()
     try:
@@ -92,7 +93,7 @@ def run_blind_check(cfg: RigConfig, n_cases: int, seed: int, duration_s: float =
             for case in cases:
                 t = time.perf_counter()
                 path = Path(tmp) / f"case{case['case']}.mcap"
-                make_measured(cfg, case, duration_s, path)
+                make_measured(cfg, case, duration_s, path, baseline)
                 rec = load_record(path)
                 d = diagnose(rec, cfg, session=sess)
                 top = d.selected[0] if d.selected else None
@@ -124,12 +125,13 @@ def run_blind_check(cfg: RigConfig, n_cases: int, seed: int, duration_s: float =
                     f"({row['wall_s']:.0f} s)")
     finally:
         sess.close()
-    return summarise(rows, seed, duration_s, time.perf_counter() - t0)
+    return summarise(rows, seed, duration_s, time.perf_counter() - t0, baseline)
 
 
-def summarise(rows: list[dict[str, Any]], seed: int, duration_s: float, wall_s: float) -> dict[str, Any]:
-    labels = list(LIBRARY) + [NONE]
-    truths = list(LIBRARY) + [NONE, "outside"]
+def summarise(rows: list[dict[str, Any]], seed: int, duration_s: float, wall_s: float,
+              baseline: str = BASELINE_TWIN) -> dict[str, Any]:
+    labels = candidates(baseline) + [NONE]
+    truths = candidates(baseline) + [NONE, "outside"]
     conf = {t: {p: 0 for p in labels} for t in truths}
     for r in rows:
         conf[r["truth"]][r["predicted"]] += 1
@@ -139,7 +141,7 @@ def summarise(rows: list[dict[str, Any]], seed: int, duration_s: float, wall_s: 
     shr = [r["held_out_shrinkage"] for r in right if r["held_out_shrinkage"] is not None]
     perr = [v for r in right for k, v in r.get("param_error", {}).items() if k != "sleeper"]
     return {
-        "cases": len(rows), "seed": seed, "duration_s": duration_s, "wall_s": wall_s,
+        "cases": len(rows), "seed": seed, "duration_s": duration_s, "wall_s": wall_s, "baseline": baseline,
         "top1_accuracy": len(right) / len(lib) if lib else None,
         "false_attribution_rate": sum(1 for r in neg if r["predicted"] != NONE) / len(neg) if neg else None,
         "median_heldout_shrinkage_when_right": float(np.median(shr)) if shr else None,
@@ -151,7 +153,7 @@ def summarise(rows: list[dict[str, Any]], seed: int, duration_s: float, wall_s: 
 
 def confusion_table(summary: dict[str, Any]) -> str:
     """The confusion matrix as a Markdown table (truth rows, predicted columns)."""
-    labels = list(LIBRARY) + [NONE]
+    labels = candidates(summary.get("baseline", BASELINE_TWIN)) + [NONE]
     short = {n: n.split("_")[0][:6] + (str(LIBRARY[n].brief_item) if n in LIBRARY else "") for n in labels}
     head = "| truth \\ predicted | " + " | ".join(short[n] for n in labels) + " |"
     lines = [head, "|" + "---|" * (len(labels) + 1)]

@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from twin.config import RigConfig
-from twin.gap.effects import LIBRARY, Effect, effect
+from twin.gap.effects import BASELINE_PUBLISHED, BASELINE_TWIN, LIBRARY, Effect, candidates, check_baseline, effect
 from recordings.compare import nominal_centre_hz
 from twin.gap.features import BAND_CENTRES_HZ, N_SECTORS, SLEEPER_BANDS_HZ, SegmentFeatures, segment_features
 
@@ -122,10 +122,10 @@ def features_of(rec: Record, cfg: RigConfig) -> SegmentFeatures:
 # --- runs ----------------------------------------------------------------------------
 
 def _features_of_run(cfg: RigConfig, effects: dict[str, dict[str, float]], duration_s: float, seed: int,
-                     noise_seed: int | None = None) -> SegmentFeatures:
+                     noise_seed: int | None = None, baseline: str = BASELINE_TWIN) -> SegmentFeatures:
     from twin.gap.twin_run import twin_record
 
-    rec, _ = twin_record(cfg, effects, duration_s, seed, noise_seed)
+    rec, _ = twin_record(cfg, effects, duration_s, seed, noise_seed, baseline=baseline)
     return features_of(rec, cfg)
 
 
@@ -140,8 +140,9 @@ class Runs:
     """Twin runs in parallel on an executor (local processes by default, or a Dask
     client's ``submit``), each run once per (effects, duration, seed)."""
 
-    def __init__(self, cfg: RigConfig, executor: Any) -> None:  # noqa: ANN401
+    def __init__(self, cfg: RigConfig, executor: Any, baseline: str = BASELINE_TWIN) -> None:  # noqa: ANN401
         self.cfg = cfg
+        self.baseline = check_baseline(baseline)
         self.ex = executor
         self.futures: dict[str, Any] = {}
         self.n_runs = 0
@@ -153,7 +154,7 @@ class Runs:
     def submit(self, effects: dict[str, dict[str, float]], duration_s: float, seed: int) -> str:
         k = self.key(effects, duration_s, seed)
         if k not in self.futures:
-            self.futures[k] = self.ex.submit(_features_of_run, self.cfg, effects, duration_s, seed)
+            self.futures[k] = self.ex.submit(_features_of_run, self.cfg, effects, duration_s, seed, None, self.baseline)
             self.n_runs += 1
         return k
 
@@ -163,13 +164,16 @@ class Runs:
 
 class GapSession:
     """Executor, twin runs and the in-process baseline, kept across diagnoses of the same
-    configuration (the blind check diagnoses many recordings of one condition)."""
+    configuration and baseline view (the blind check diagnoses many recordings of one
+    condition)."""
 
-    def __init__(self, cfg: RigConfig, workers: int = 2, executor: Any = None) -> None:  # noqa: ANN401
+    def __init__(self, cfg: RigConfig, workers: int = 2, executor: Any = None,  # noqa: ANN401
+                 baseline: str = BASELINE_TWIN) -> None:
         self.cfg = cfg
+        self.baseline = check_baseline(baseline)
         self.own = executor is None
         self.ex = executor or local_executor(workers)
-        self.runs = Runs(cfg, self.ex)
+        self.runs = Runs(cfg, self.ex, baseline)
         self.base: dict[float, Any] = {}
 
     def close(self) -> None:
@@ -254,6 +258,7 @@ class Diagnosis:
     characteristic: list[dict[str, Any]] = field(default_factory=list)
     held_ok: NDArray[np.bool_] | None = field(repr=False, default=None)  # flat: the held-out half saw the cell
     findings: list[Any] = field(default_factory=list)  # twin.gap.checks.Finding: the checks before any fit
+    baseline: str = BASELINE_TWIN  # the twin the gap is measured against (twin.gap.effects.BASELINES)
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -271,6 +276,7 @@ class Diagnosis:
             "timing_s": self.timing_s,
             "twin_runs": self.n_runs,
             "findings": [f.as_dict() for f in self.findings],
+            "baseline": self.baseline,
         }
 
 
@@ -335,17 +341,26 @@ def _describe_cells(layout: Layout, mask: NDArray[np.bool_], z: NDArray[np.float
 
 def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | None = None, n_seeds: int = 3,
              workers: int = 2, executor: Any = None, progress: Callable[[str], None] | None = None,  # noqa: ANN401
-             verify: bool = True, session: GapSession | None = None) -> Diagnosis:
-    """Diagnose ``measured`` against the twin of ``cfg`` with the named library effects."""
+             verify: bool = True, session: GapSession | None = None, baseline: str | None = None) -> Diagnosis:
+    """Diagnose ``measured`` against the twin of ``cfg`` with the named library effects
+    (default: every candidate of the baseline). ``baseline``: "twin" (the configured
+    twin, as ``vtrack run`` streams it; the default) or "published-model" (see
+    :func:`twin.gap.twin_run.instrument_blocks`); a session brings its own."""
     from twin.gap.twin_run import instrument_record, run_physics
     from twin.gap.effects import apply_effects
 
     t_all = time.perf_counter()
     say = progress or (lambda _m: None)
-    names = list(effect_names) if effect_names is not None else list(LIBRARY)
+    if session is not None and baseline is not None and baseline != session.baseline:
+        raise ValueError(f"baseline {baseline!r} differs from the session's {session.baseline!r}")
+    view = session.baseline if session is not None else check_baseline(baseline or BASELINE_TWIN)
+    names = list(effect_names) if effect_names is not None else candidates(view)
     for n in names:
         if n not in LIBRARY:
             raise GapInputError(f"--effects: {n!r} is not in the library ({', '.join(LIBRARY)})")
+        if n not in candidates(view):
+            raise GapInputError(f"--effects: {n}: {LIBRARY[n].modelled_by_twin}, so it is no candidate against the "
+                                f"configured twin (it is one with --baseline {BASELINE_PUBLISHED})")
     # effects the configuration already switches on are part of the twin, not candidates
     names = [n for n in names if n not in cfg.effects]
     check_condition(measured, cfg, measured.path or "measured recording")
@@ -360,7 +375,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
     meas = features_of(measured, cfg)
     D = measured.duration_s
     Ds = min(D, SURROGATE_S)
-    sess = session or GapSession(cfg, workers, executor)
+    sess = session or GapSession(cfg, workers, executor, view)
     runs = sess.runs
     n_runs0 = runs.n_runs
     timing: dict[str, float] = {}
@@ -385,7 +400,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
             phys_keys[n] = [(p, runs.submit({n: p}, Ds, 0)) for p in pts]
         if D not in sess.base:
             phys0 = run_physics(cfg, ch0, D)
-            rec0 = instrument_record(cfg, ch0, phys0, 1000)
+            rec0 = instrument_record(cfg, ch0, phys0, 1000, baseline=view)
             sess.base[D] = (phys0, features_of(rec0, cfg), rec0)
         phys0, f0_seg, rec0 = sess.base[D]
         base_feats = [f0_seg] + [runs.result(k) for k in keys]
@@ -442,7 +457,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
                 d = []
                 for v in vals:
                     chv = apply_effects(base_in, {**cfg.effects, n: {p.name: float(v)}})
-                    r = instrument_record(cfg, chv, phys0, 1000)
+                    r = instrument_record(cfg, chv, phys0, 1000, baseline=view)
                     d.append(layout.flat(features_of(r, cfg).combine()) - base0)
                 xs = np.linspace(p.lo, p.hi, GRID)
                 responses[n] = Response(e, [{p.name: float(x)} for x in xs], _interp_delta(list(vals), d, xs))
@@ -507,7 +522,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
                 physv = run_physics(cfg, chv, D)
             else:
                 physv = phys0
-            recv = instrument_record(cfg, chv, physv, 1000)
+            recv = instrument_record(cfg, chv, physv, 1000, baseline=view)
             rec_after = recv
             fv = features_of(recv, cfg)
             twin_after = mu + (layout.flat(fv.combine()) - base0)
@@ -537,7 +552,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         timing["total_s"] = time.perf_counter() - t_all
         return Diagnosis(layout, selected, ranking, zB, z_after, y_all - mu, gap_after, shrink, by_ch, unexplained,
                          where, timing, runs.n_runs - n_runs0 + 1 + (1 if selected and verify else 0), y_all, mu,
-                         twin_after, charac, okB, findings)
+                         twin_after, charac, okB, findings, view)
     finally:
         if session is None:
             sess.close()

@@ -11,11 +11,19 @@ An effect acts in one of two places:
 - ``physics``: on the rolling simulation (track parts re-analysed in modal space,
   wheel assembly, roughness, ring geometry); the solver is re-run.
 
-The baseline twin the effects are added to is the published-model view of the rig: the
-dynamometer reads the contact force, the axle-box accelerometers see the wheel centre
-(the box rigid with the axle), linear viscous damping, a circular ring, every clip in
-place, the configured roughness. :func:`apply_effects` turns a set of switched-on
-effects into a :class:`TwinChange`, which :mod:`twin.gap.twin_run` executes.
+The baseline the effects are added to is, by default, the twin as configured
+(``BASELINE_TWIN``): the same rolling physics, the same instrument chain and the same
+configuration that ``vtrack run`` streams and ``vtrack simulate`` computes - the
+dynamometer reads the force through the axle (the wheel's inertia and its hub-riding
+modes included), the axle-box accelerometers sit on the axle box body of the wheel
+model. Effects that twin already models (``Effect.modelled_by_twin``) are not
+candidates against it. The published-model view (``BASELINE_PUBLISHED``) is a named
+preset: the dynamometer reads the contact force and the accelerometers see the wheel
+centre (the box rigid with the axle), as in the study's FE model; there the two
+sensor-side effects are candidates again. Both views share the physics: linear viscous
+damping, a circular ring, every clip in place, the configured roughness.
+:func:`apply_effects` turns a set of switched-on effects into a :class:`TwinChange`,
+which :mod:`twin.gap.twin_run` executes.
 
 Effects outside the library (``OUTSIDE``) exist only to test the diagnosis: data made
 with them must come out "unexplained", not attributed to a library effect.
@@ -53,6 +61,9 @@ class Effect:
     parameters: tuple[Parameter, ...]
     doc: str
     where: str  # where its physics says it shows: channels and band (for the report and the tests)
+    # why the configured twin already has this physics ("" where it does not): such an
+    # effect is a candidate only against the published-model view
+    modelled_by_twin: str = ""
 
     def check(self, theta: Mapping[str, float]) -> dict[str, float]:
         """The parameters, each inside its prior range (one-line error otherwise)."""
@@ -101,12 +112,16 @@ LIBRARY: dict[str, Effect] = {e.name: e for e in (
            (Parameter("mass_kg", "kg", 1.0, 6.0, "mass between the contact and the dynamometer's sensing element"),),
            "The dynamometer reads the contact force minus the inertia force of the wheel and stub axle it "
            "carries (no inertia compensation).",
-           "dynamometer X/Y/Z above ~1 kHz (a transmissibility peak at the axle modes, low above ~1.5 kHz)"),
+           "dynamometer X/Y/Z above ~1 kHz (a transmissibility peak at the axle modes, low above ~1.5 kHz)",
+           "the twin's dynamometer reads the force through the axle: the wheel's inertia (wheel.wheel_mass_kg) and "
+           "its hub-riding modes are in the model"),
     Effect("axle_box_isolation", 2, "sensor",
            (Parameter("frequency_hz", "Hz", 300.0, 1500.0, "the bulky axle box bouncing on the axle's stiffness"),),
            "The axle-box accelerometers sit on a box much heavier than the wheel: they see the wheel's motion "
            "through a base-excited mass-spring (damping ratio 0.1), falling as (f_box/f)^2 above f_box.",
-           "axle-box X/Y/Z above ~f_box (wheel-eigenmode peaks missing)"),
+           "axle-box X/Y/Z above ~f_box (wheel-eigenmode peaks missing)",
+           "the twin's axle box is a body of the wheel-assembly model on the axle's spring (wheel.axle_box_mass_kg, "
+           "wheel.axle_bending_hz)"),
     Effect("sleeper_bolts", 3, "physics",
            (Parameter("stiffening", "1", 0.5, 4.0, "relative increase of the sleeper-to-plywood stiffness and damping"),),
            "The bolts that hold the sleepers on the plywood act in parallel with the rubber pads: the pad layer "
@@ -156,6 +171,24 @@ OUTSIDE: dict[str, Effect] = {e.name: e for e in (
 )}
 
 ALL: dict[str, Effect] = {**LIBRARY, **OUTSIDE}
+
+
+BASELINE_TWIN = "twin"
+BASELINE_PUBLISHED = "published-model"
+BASELINES = (BASELINE_TWIN, BASELINE_PUBLISHED)
+
+
+def check_baseline(baseline: str) -> str:
+    if baseline not in BASELINES:
+        raise ValueError(f"baseline: {baseline!r} is not one of {', '.join(BASELINES)}")
+    return baseline
+
+
+def candidates(baseline: str = BASELINE_TWIN) -> list[str]:
+    """The library effects that can explain a gap against ``baseline``: against the
+    configured twin, those it does not already model."""
+    check_baseline(baseline)
+    return [n for n, e in LIBRARY.items() if baseline == BASELINE_PUBLISHED or not e.modelled_by_twin]
 
 
 def effect(name: str) -> Effect:

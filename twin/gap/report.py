@@ -174,7 +174,7 @@ def write_report(d: Diagnosis, out: Path, measured: str, config: str, effects: l
 <style>body{{font-family:sans-serif;max-width:1200px;margin:auto}} td,th{{padding:2px 8px;border-bottom:1px solid #ddd}}
 img{{max-width:100%}}</style></head><body>
 <h1>Sim-to-real gap: {html.escape(measured)}</h1>
-<p>twin: {html.escape(config)}; effects tested: {html.escape(', '.join(effects))}; {summary['twin_runs']} twin runs,
+<p>twin: {html.escape(config)}, baseline {html.escape(d.baseline)} ({"the configured twin as `vtrack run` streams it" if d.baseline == "twin" else "the published-model view: dynamometer = contact force, axle box rigid with the axle"}); effects tested: {html.escape(', '.join(effects))}; {summary['twin_runs']} twin runs,
 {summary['timing_s']['total_s']:.0f} s</p>
 <p>{verdict}</p>{shrink}
 <h2>Checks before fitting (the condition read from the data, the instruments' health)</h2><ul>{li([f.message for f in d.findings] or ["none: the data's static load and speed are the file's, every channel alive"])}</ul>

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from scipy import signal
 
 from twin.config import RigConfig
-from twin.gap.effects import TwinChange, apply_effects
+from twin.gap.effects import BASELINE_PUBLISHED, BASELINE_TWIN, LIBRARY, TwinChange, apply_effects, check_baseline
 from twin.gap.record import Record, record_from_blocks
 
 _BASE: dict[str, Any] = {}
@@ -96,7 +96,7 @@ def run_physics(cfg: RigConfig, ch: TwinChange, duration_s: float) -> PhysicalRu
 
     rr = prepared_run(cfg, ch, duration_s)
     parts: dict[str, list[NDArray]] = {}
-    for b in rr.blocks(duration_s, 8192):
+    for b in rr.blocks(duration_s):  # the block length every rolling run uses (rolling.BLOCK_SAMPLES)
         for k, v in block_arrays(b, cfg.track.layout.sensor_sleeper).items():
             parts.setdefault(k, []).append(v)
     return PhysicalRun({k: np.concatenate(v) for k, v in parts.items()}, rr.fs)
@@ -116,43 +116,66 @@ def _resonator(x: NDArray[np.float64], fs: float, f0: float, q: float) -> NDArra
 
 
 def instrument_record(cfg: RigConfig, ch: TwinChange, phys: PhysicalRun, noise_seed: int | None = None,
-                      source: str = "simulated") -> Record:
+                      source: str = "simulated", baseline: str = BASELINE_TWIN) -> Record:
     """The rig's instruments on a physical run, with the change's sensor-side effects."""
-    blocks = instrument_blocks(cfg, ch, phys, noise_seed)
+    blocks = instrument_blocks(cfg, ch, phys, noise_seed, baseline)
     return record_from_blocks(blocks, dataclasses.asdict(ch.inputs.condition), source)
 
 
-def instrument_blocks(cfg: RigConfig, ch: TwinChange, phys: PhysicalRun, noise_seed: int | None = None) -> list:
-    """The rig's messages (one block per instrument, positions included) for a whole run."""
+def instrument_blocks(cfg: RigConfig, ch: TwinChange, phys: PhysicalRun, noise_seed: int | None = None,
+                      baseline: str = BASELINE_TWIN) -> list:
+    """The rig's messages (one block per instrument, positions included) for a whole run.
+
+    ``baseline`` "twin": the configured instruments exactly as ``vtrack run`` streams
+    them (:meth:`RigConfig.instruments` on the solver's own signals: the force through
+    the axle, the axle box's motion); only the sensor-side effects the twin does not
+    model act on the physical signals first. "published-model": the dynamometer reads
+    the contact force (minus the effect's mass times the wheel's acceleration), the
+    axle-box accelerometers the wheel centre (through the effect's isolator), no
+    compensation."""
     from sensors.dynamometer import axle_model
     from sensors.instruments import Instruments
     from sensors.sensor_set import default_sensor_set
     from twin.rig_stream import RigStream
 
+    check_baseline(baseline)
     a = dict(phys.arrays)
-    for k in (1, 2):
-        box = a[f"w{k}_wheel_centre_accel"]  # baseline: the box rigid with the axle
-        if ch.aba_isolation is not None:
-            box = _isolator(box, phys.fs_hz, *ch.aba_isolation)
-        a[f"w{k}_axlebox_accel"] = box
+    daq = cfg.daq if noise_seed is None else dataclasses.replace(cfg.daq, noise_seed=noise_seed)
+    if baseline == BASELINE_TWIN:
+        if ch.dynamometer_mass_kg or ch.aba_isolation is not None:
+            which = "dynamometer_inertia" if ch.dynamometer_mass_kg else "axle_box_isolation"
+            raise ValueError(f"effect {which}: {LIBRARY[which].modelled_by_twin}; it acts only on the "
+                             f"{BASELINE_PUBLISHED} baseline")
+        ins = dataclasses.replace(cfg, daq=daq).instruments()
+    else:
+        for k in (1, 2):
+            box = a[f"w{k}_wheel_centre_accel"]  # the box rigid with the axle
+            if ch.aba_isolation is not None:
+                box = _isolator(box, phys.fs_hz, *ch.aba_isolation)
+            a[f"w{k}_axlebox_accel"] = box
+            a.pop(f"w{k}_axle_force", None)  # the contact force minus the effect's inertia force
+        sset = dataclasses.replace(default_sensor_set(), daq=daq)
+        dyn = dataclasses.replace(cfg.dynamometer, compensation=False)
+        axle = dataclasses.replace(axle_model(cfg.wheel), mass_below_kg=ch.dynamometer_mass_kg)
+        ins = Instruments(phys.fs_hz, sset, dyn, cfg.track.layout.sensor_sleeper, axle)
     rail = f"rail_accel_s{cfg.track.layout.sensor_sleeper:03d}"
     if ch.rail_mount is not None:
         a[rail] = _resonator(a[rail], phys.fs_hz, *ch.rail_mount)
-    daq = cfg.daq if noise_seed is None else dataclasses.replace(cfg.daq, noise_seed=noise_seed)
-    sset = dataclasses.replace(default_sensor_set(), daq=daq)
-    dyn = dataclasses.replace(cfg.dynamometer, compensation=False)
-    axle = dataclasses.replace(axle_model(cfg.wheel), mass_below_kg=ch.dynamometer_mass_kg)
-    ins = Instruments(phys.fs_hz, sset, dyn, cfg.track.layout.sensor_sleeper, axle)
+    if abs(ins.bank.decimation * ins.rate - phys.fs_hz) > 1e-6 * phys.fs_hz:
+        raise ValueError(f"simulation.output_rate_hz: the instruments expect {ins.bank.decimation * ins.rate:g} Hz, "
+                         f"the run gives {phys.fs_hz:g} Hz")
     stream = RigStream(ins, "gap", np.asarray(cfg.track.layout.spans_m(), float))
     return stream.blocks(a)
 
 
 def twin_record(cfg: RigConfig, effects: dict[str, dict[str, float]], duration_s: float, seed: int,
-                noise_seed: int | None = None, keep_physics: bool = False) -> tuple[Record, PhysicalRun | None]:
-    """A twin run with ``effects`` on and roughness ``seed``."""
+                noise_seed: int | None = None, keep_physics: bool = False,
+                baseline: str = BASELINE_TWIN) -> tuple[Record, PhysicalRun | None]:
+    """A twin run with ``effects`` on and roughness ``seed``, its instruments those of
+    ``baseline`` (see :func:`instrument_blocks`)."""
     inputs = cfg.rolling_inputs()
     inputs = dataclasses.replace(inputs, roughness=dataclasses.replace(inputs.roughness, seed=seed))
     ch = apply_effects(inputs, {**cfg.effects, **effects})
     phys = run_physics(cfg, ch, duration_s)
-    rec = instrument_record(cfg, ch, phys, noise_seed if noise_seed is not None else 1000 + seed)
+    rec = instrument_record(cfg, ch, phys, noise_seed if noise_seed is not None else 1000 + seed, baseline=baseline)
     return rec, (phys if keep_physics else None)
