@@ -1,7 +1,7 @@
 """Gap-diagnosis benchmark (issue 8): ``vtrack gap`` on a 10 s recording with the whole
 library, and the blind check ``vtrack gap-bench``.
 
-Run: ``.venv/bin/python bench/gap.py [--duration 10] [--cases 30] [--seed 1] [--bench-duration 4]``
+Run: ``.venv/bin/python bench/gap.py [--duration 10] [--cases 30] [--seed 1] [--bench-duration 10]``
 (``--cases 0`` skips the blind check). Makes a "measured" recording of ``--duration`` s
 with one effect on (sleeper bolts, stiffening 2; roughness seed 4242, its own DAQ noise),
 times the diagnosis command end to end on this machine's cores (a fresh process:
@@ -31,7 +31,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--cases", type=int, default=30)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--bench-duration", type=float, default=4.0)
+    ap.add_argument("--bench-duration", type=float, default=10.0)
     args = ap.parse_args()
     from bench.benchmarks_md import write_section
     from twin.config import load_config
@@ -76,22 +76,25 @@ def main() -> None:
         lines += [
             "",
             f"Blind check `vtrack gap-bench --cases {args.cases} --seed {args.seed} --duration {args.bench_duration:g}` "
-            f"({time.perf_counter() - t:.0f} s): top-1 identification **{f(s['top1_accuracy'])}** (target >= 90 %), "
-            f"false attribution on none/outside cases **{f(s['false_attribution_rate'])}** (target <= 5 %), "
-            f"median held-out gap shrinkage when right **{f(s['median_heldout_shrinkage_when_right'])}** "
-            f"(target >= 70 %), median parameter error {f(s['median_param_error_of_range'])} of the prior range, "
-            f"missing-clip sleeper errors {s['missing_clip_sleeper_error']}.",
+            f"({time.perf_counter() - t:.0f} s, baseline {s['baseline']}): all effects right (every effect in the data "
+            f"found, none extra) **{f(s['all_effects_right'])}** of the library cases (target >= 90 %; combined "
+            f"{f(s['all_effects_right_combined'])}), each effect alone: "
+            + ", ".join(f"{n} {f(v)}" for n, v in s["per_effect_alone"].items()) + " (target >= 80 % each); "
+            f"false attribution on none/outside cases **{f(s['false_attribution_rate'])}** (target <= 5 %; by kind "
+            f"{s['false_attribution_by_kind']}), median held-out gap shrinkage when right "
+            f"**{f(s['median_heldout_shrinkage_when_right'])}** (target >= 70 %), median parameter error "
+            f"{f(s['median_param_error_of_range'])} of the prior range, missing-clip sleeper errors "
+            f"{s['missing_clip_sleeper_error']}.",
             "",
             confusion_table(s),
             "",
-            "| case | truth | planted | predicted | fitted | held-out shrinkage |",
+            "| case | kind | truth | planted | selected | diagnosis |",
             "|---|---|---|---|---|---|",
         ]
         for row in s["rows"]:
-            pl = ", ".join(f"{k} {v:.3g}" for k, v in row["params"].items())
-            ft = ", ".join(f"{k} {v:.3g}" for k, v in row["fitted"].items())
-            sh = "" if row["held_out_shrinkage"] is None else f"{100 * row['held_out_shrinkage']:.0f} %"
-            lines.append(f"| {row['case']} | {row['truth']} | {pl} | {row['predicted']} | {ft} | {sh} |")
+            planted = row["outside"] if row["outside"] else row["effects"]
+            lines.append(f"| {row['case']} | {row['kind']} | {', '.join(row['truth']) or '-'} | {json.dumps(planted)} "
+                         f"| {row['predicted']} | {row['statement']} |")
     text = "\n".join(lines) + "\n"
     write_section("## Gap diagnosis (issue 8)", text)
     print(text)

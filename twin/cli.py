@@ -745,23 +745,30 @@ def cmd_gap(args: argparse.Namespace) -> int:
     summary = write_report(d, out, str(args.measured), args.config or "default", names)
     if args.json:
         print(json.dumps({k: summary[k] for k in ("selected", "explained", "held_out_shrinkage", "where", "unexplained",
-                                                  "findings", "baseline", "timing_s", "twin_runs")}, default=float))
+                                                  "findings", "baseline", "statement", "rejected", "acceptance_rule",
+                                                  "timing_s", "twin_runs")}, default=float))
     else:
         for f in d.findings:
             print(f"check ({f.kind}, {f.channel}): {f.message}")
-        if d.selected:
-            for c in d.selected:
-                ps = ", ".join(f"{k} = {v:.4g} +- {c.uncertainty.get(k, float('nan')):.2g}" for k, v in c.params.items())
-                print(f"explained by {c.name} (gap item {c.brief_item} of docs/effects.md): {ps}; held-out chi-square "
-                      f"{c.chi2_held_before:.0f} -> {c.chi2_held_after:.0f}")
-            if d.shrinkage_held is not None:
-                print(f"held-out gap shrinkage {100 * d.shrinkage_held:.0f} %")
-        elif any(f.blocks_fitting for f in d.findings):
+        for c in d.selected:
+            ps = ", ".join(f"{k} = {v:.4g} +- {c.uncertainty.get(k, float('nan')):.2g}" for k, v in c.params.items())
+            edge = "".join(f"; {x}" for x in c.at_edge)
+            print(f"{c.verdict} by {c.name} (gap item {c.brief_item} of docs/effects.md): {ps}{edge}; where it acts "
+                  f"{100 * (c.share_in_footprint or 0.0):.0f} % of the held-out gap removed, "
+                  f"{100 * (c.residual_in_footprint or 0.0):.0f} % of its cells still significant")
+        for c in d.rejected:
+            print(f"{c.verdict} ({c.name})")
+        if d.selected and d.shrinkage_held is not None:
+            print(f"held-out gap shrinkage {100 * d.shrinkage_held:.0f} %")
+        if any(f.blocks_fitting for f in d.findings):
             print("no effect fitted: the data's operating condition is not the file's (checks above)")
-        else:
+        elif not d.selected and not d.where:
+            print("no candidate explains a significant gap: there is none")
+        elif not d.selected:
             print("no candidate explains a significant gap")
         for u in d.unexplained[:10]:
             print(f"unexplained: {u}")
+        print(f"diagnosis: {d.statement}")
         print(f"report: {out / 'index.html'} ({summary['timing_s']['total_s']:.0f} s, {summary['twin_runs']} twin runs)")
     return EXIT_OK
 
@@ -785,9 +792,11 @@ def cmd_gap_bench(args: argparse.Namespace) -> int:
     else:
         print(confusion_table(s))
         f = lambda x: "n/a" if x is None else f"{100 * x:.0f} %"  # noqa: E731
-        print(f"cases {s['cases']} (seed {s['seed']}, {s['duration_s']:g} s each): top-1 {f(s['top1_accuracy'])}, "
-              f"false attribution {f(s['false_attribution_rate'])}, median held-out shrinkage when right "
-              f"{f(s['median_heldout_shrinkage_when_right'])}, median parameter error "
+        alone = ", ".join(f"{n} {f(v)}" for n, v in s["per_effect_alone"].items() if v is not None)
+        print(f"cases {s['cases']} (seed {s['seed']}, {s['duration_s']:g} s each, baseline {s['baseline']}): all effects "
+              f"right {f(s['all_effects_right'])} of the library cases (combined {f(s['all_effects_right_combined'])}); "
+              f"alone: {alone}; false attribution on none/outside {f(s['false_attribution_rate'])}; median held-out "
+              f"shrinkage when right {f(s['median_heldout_shrinkage_when_right'])}, median parameter error "
               f"{f(s['median_param_error_of_range'])} of the prior range; {s['wall_s']:.0f} s")
     return EXIT_OK
 
@@ -962,7 +971,7 @@ def build_parser() -> argparse.ArgumentParser:
     gb = sub.add_parser("gap-bench", help="blind check of the gap diagnosis on withheld-effect data")
     gb.add_argument("--cases", type=int, default=30)
     gb.add_argument("--seed", type=int, default=1)
-    gb.add_argument("--duration", type=float, default=4.0, help="s of each case's measured recording (default 4)")
+    gb.add_argument("--duration", type=float, default=10.0, help="s of each case's measured recording (default 10)")
     gb.add_argument("--config", default=None, help=CONFIG_HELP)
     gb.add_argument("--workers", type=int, default=2)
     gb.add_argument("--out", default=None, metavar="F.json", help="also write every case")

@@ -1,11 +1,16 @@
 """The blind check of the diagnosis (``vtrack gap-bench``).
 
-Each case draws an effect - one of the library's, none, or one deliberately outside the
-library - a parameter in its prior range and a roughness seed, makes a "measured"
-recording with the effect on (the whole instrument chain with its noise, written as an
-MCAP rig recording and read back), and diagnoses it with the effect's identity and
-parameter withheld. The cases are stratified: every library effect as often as the
-others, then none and outside cases, shuffled by the seed.
+Each case is one of: a recording of the twin itself (none: the recording ``vtrack run
+--record`` makes), the twin with one library effect or a combination of two or three on
+(parameters drawn in their prior ranges), or a case outside the library, written here
+without the library's code (rail joints in another condition, the data at another
+preload or speed than the file states, a wrong channel gain, mains hum, swapped axes,
+and the rail sensor's mounting resonance). The "measured" recording goes through the
+whole instrument chain with its noise, is written as an MCAP rig recording that names
+no effect, read back and diagnosed with everything withheld. A library case is right
+when every effect in it is selected and none extra; a none or outside case when no
+effect is selected (a finding is fine). Shares: ``NONE_SHARE``, ``OUTSIDE_SHARE``,
+``COMBINED_SHARE``; every candidate alone as often as the others.
 """
 
 from __future__ import annotations
@@ -24,54 +29,169 @@ from twin.config import RigConfig
 from twin.gap.effects import BASELINE_TWIN, LIBRARY, OUTSIDE, candidates, effect
 
 NONE = "none"
+OUTSIDE_KIND = "outside"
+LIBRARY_KIND = "library"
+
+# what a bench of n cases holds: none cases (recordings of the twin itself), outside
+# cases (at least a quarter, every kind below in turn), library cases (the rest; at
+# least a third of them combinations of two or three effects)
+NONE_SHARE = 0.15
+OUTSIDE_SHARE = 0.25
+COMBINED_SHARE = 0.35
+
+
+def _joint_condition(cfg: RigConfig, th: dict[str, float]) -> RigConfig:
+    """Rail joints in another condition than the twin's: every joint's shear and bending
+    stiffness scaled (worn fishplates soften them, new tight ones stiffen them)."""
+    import dataclasses
+
+    j = cfg.track.joints
+    f = th["stiffness_factor"]
+    joints = dataclasses.replace(j, shear_vertical_n_per_m=j.shear_vertical_n_per_m * f,
+                                 shear_lateral_n_per_m=j.shear_lateral_n_per_m * f,
+                                 bending_vertical_nm_per_rad=j.bending_vertical_nm_per_rad * f,
+                                 bending_lateral_nm_per_rad=j.bending_lateral_nm_per_rad * f)
+    return dataclasses.replace(cfg, track=dataclasses.replace(cfg.track, joints=joints))
+
+
+def _condition(cfg: RigConfig, **scale: float) -> RigConfig:
+    import dataclasses
+
+    c = cfg.condition
+    return dataclasses.replace(cfg, condition=dataclasses.replace(c, **{k: getattr(c, k) * v for k, v in scale.items()}))
+
+
+def _post_gain(blocks: list[Any], th: dict[str, float], rng: np.random.Generator) -> None:
+    """One channel's calibration off (a wrong sensitivity typed into the DAQ)."""
+    dyn = [b for b in blocks if b.instrument.endswith("/dynamometer")]
+    b = dyn[int(th["wheel"]) - 1]
+    b.values = b.values.copy()
+    b.values[:, b.channels.index(b.channels[-1])] *= th["gain"]  # Z: the static load shows it
+
+
+def _post_mains(blocks: list[Any], th: dict[str, float], rng: np.random.Generator) -> None:
+    """Mains hum on the accelerometers (a ground loop): 50 Hz and its odd harmonics."""
+    for b in blocks:
+        if b.instrument.endswith("/axlebox") or b.instrument.startswith("track/"):
+            t = b.t_s[:, None]
+            hum = sum(th["amplitude_m_s2"] / h * np.sin(2 * np.pi * 50.0 * h * t + rng.uniform(0, 2 * np.pi, (1, b.values.shape[1])))
+                      for h in (1, 3, 5))
+            b.values = b.values + hum
+
+
+def _post_swap(blocks: list[Any], th: dict[str, float], rng: np.random.Generator) -> None:
+    """Two dynamometer axes swapped in the wiring (Y and Z of one wheel)."""
+    b = [x for x in blocks if x.instrument.endswith("/dynamometer")][int(th["wheel"]) - 1]
+    v = b.values.copy()
+    v[:, [1, 2]] = v[:, [2, 1]]
+    b.values = v
+
+
+# Outside cases, each written here from the rig's own configuration or as a change of the
+# recorded file - none through the library's code: kind -> (parameter ranges, the config
+# the data is made with, a change of the recorded blocks)
+OUTSIDE_CASES: dict[str, tuple[dict[str, tuple[float, float]], Any, Any]] = {
+    "joint_condition": ({"stiffness_factor": (0.05, 0.3)}, _joint_condition, None),
+    "preload_mismatch": ({"preload_factor": (0.88, 0.95)}, lambda c, th: _condition(c, preload_n=th["preload_factor"]), None),
+    "speed_mismatch": ({"speed_factor": (0.93, 0.97)}, lambda c, th: _condition(c, speed_m_per_s=th["speed_factor"]), None),
+    "gain_fault": ({"gain": (1.05, 1.2), "wheel": (1, 2)}, None, _post_gain),
+    "mains_hum": ({"amplitude_m_s2": (0.05, 0.3)}, None, _post_mains),
+    "swapped_axes": ({"wheel": (1, 2)}, None, _post_swap),
+    "rail_sensor_mount_resonance": ({"frequency_hz": (4000.0, 8000.0)}, None, None),  # the library's OUTSIDE effect
+}
+_DISCRETE = {"wheel"}
+
+
+def _draw(rng: np.random.Generator, ranges: dict[str, tuple[float, float]]) -> dict[str, float]:
+    return {k: float(rng.integers(int(lo), int(hi) + 1)) if k in _DISCRETE else float(rng.uniform(lo, hi))
+            for k, (lo, hi) in ranges.items()}
+
+
+def _effect_params(rng: np.random.Generator, name: str, cfg: RigConfig) -> dict[str, float]:
+    e = effect(name)
+    out = {}
+    for p in e.parameters:
+        out[p.name] = float(rng.choice(cfg.track.layout.clipped_sleepers)) if p.discrete else float(rng.uniform(p.lo, p.hi))
+    return out
 
 
 def draw_cases(n: int, seed: int, cfg: RigConfig, baseline: str = BASELINE_TWIN) -> list[dict[str, Any]]:
+    """The bench's cases: ``truth`` is the sorted list of library effects in the data
+    (empty for none and outside cases), ``kind`` none / outside / library."""
     rng = np.random.default_rng(seed)
-    kinds = candidates(baseline) + [NONE, "outside"]
-    # the baseline's candidates + none + outside, repeated
-    order = [kinds[i % len(kinds)] for i in range(n)]
-    rng.shuffle(order)
+    lib = candidates(baseline)
+    n_none = max(1, int(round(NONE_SHARE * n))) if n else 0  # a one-case bench is a recording of the twin
+    n_out = int(np.ceil(OUTSIDE_SHARE * n)) if n >= 4 else 0
+    n_lib = max(n - n_none - n_out, 0)
+    n_comb = int(np.ceil(COMBINED_SHARE * n_lib)) if n_lib >= 3 else 0
+    kinds = [NONE] * n_none + [OUTSIDE_KIND] * n_out + ["single"] * (n_lib - n_comb) + ["combined"] * n_comb
+    kinds = kinds[:n]
+    rng.shuffle(kinds)
+    singles = [lib[i % len(lib)] for i in range(kinds.count("single"))]
+    rng.shuffle(singles)
+    outs = [list(OUTSIDE_CASES)[i % len(OUTSIDE_CASES)] for i in range(kinds.count(OUTSIDE_KIND))]
+    rng.shuffle(outs)
     cases = []
-    for i, kind in enumerate(order):
+    for i, kind in enumerate(kinds):
         case: dict[str, Any] = {"case": i, "roughness_seed": int(100 + rng.integers(0, 10**6)),
-                                "noise_seed": int(5000 + i)}
+                                "noise_seed": int(5000 + i), "effects": {}, "outside": None}
         if kind == NONE:
-            case.update(truth=NONE, effect=None, params={})
+            case.update(kind=NONE, truth=[])
+        elif kind == OUTSIDE_KIND:
+            o = outs.pop()
+            case.update(kind=OUTSIDE_KIND, truth=[], outside={"kind": o, "params": _draw(rng, OUTSIDE_CASES[o][0])})
         else:
-            name = kind if kind != "outside" else str(rng.choice(list(OUTSIDE)))
-            e = effect(name)
-            params = {}
-            for p in e.parameters:
-                if p.discrete:
-                    params[p.name] = float(rng.choice(cfg.track.layout.clipped_sleepers))
-                else:
-                    params[p.name] = float(rng.uniform(p.lo, p.hi))
-            case.update(truth=name if name in LIBRARY else "outside", effect=name, params=params)
+            names = [singles.pop()] if kind == "single" else \
+                [str(x) for x in rng.choice(lib, size=int(rng.integers(2, 4)), replace=False)]
+            case.update(kind=LIBRARY_KIND, truth=sorted(names),
+                        effects={nm: _effect_params(rng, nm, cfg) for nm in names})
         cases.append(case)
     return cases
 
 
 def make_measured(cfg: RigConfig, case: dict[str, Any], duration_s: float, path: Path,
                   baseline: str = BASELINE_TWIN) -> None:
-    """The case's "measured" recording: the twin with the effect on, written as a rig
-    recording marked measured (the effect is not in the file)."""
+    """The case's "measured" recording, written as a rig recording marked measured: no
+    effect or outside kind is in the file, and its condition is the one ``cfg`` states.
+    None cases are the recording ``vtrack run --record`` makes of the twin (the same
+    blocks, :func:`twin.simulated_recording.record_simulation`); library cases the twin
+    with their effects on; outside cases the rig's configuration changed or the recorded
+    file changed (``OUTSIDE_CASES``). ``case`` may also name one effect the old way,
+    ``effect`` and ``params``."""
+    import dataclasses
+
     from recordings.block_schema import encode
     from recordings.mcap_file import RecordingWriter, channel_metadata, run_metadata
     from twin.gap.effects import apply_effects
-    import dataclasses
-
     from twin.gap.twin_run import instrument_blocks, run_physics
 
-    inputs = cfg.rolling_inputs()
-    inputs = dataclasses.replace(inputs, roughness=dataclasses.replace(inputs.roughness, seed=case["roughness_seed"]))
-    eff = {case["effect"]: case["params"]} if case["effect"] else {}
-    ch = apply_effects(inputs, eff)
-    phys = run_physics(cfg, ch, duration_s)
-    blocks = instrument_blocks(cfg, ch, phys, case["noise_seed"], baseline)
+    effects = dict(case.get("effects") or ({case["effect"]: case["params"]} if case.get("effect") else {}))
+    out = case.get("outside") or None
+    data_cfg, post = cfg, None
+    if out is not None:
+        _ranges, make_cfg, post = OUTSIDE_CASES[out["kind"]]
+        if make_cfg is not None:
+            data_cfg = make_cfg(cfg, out["params"])
+        if out["kind"] in OUTSIDE:
+            effects[out["kind"]] = out["params"]
+    data_cfg = dataclasses.replace(data_cfg, roughness=dataclasses.replace(data_cfg.roughness, seed=case["roughness_seed"]),
+                                   daq=dataclasses.replace(data_cfg.daq, noise_seed=case["noise_seed"]))
     meta = {"vtrack.run": run_metadata(f"blind{case['case']}", cfg.rig_name, "measured", 0,
-                                       duration_s=str(duration_s),
-                                       condition=json.dumps(dataclasses.asdict(inputs.condition)))}
+                                       duration_s=str(duration_s), condition=json.dumps(dataclasses.asdict(cfg.condition)))}
+    if case.get("kind") == NONE and not effects:
+        from recordings.mcap_file import Recording
+        from twin.simulated_recording import record_simulation
+
+        raw = path.with_name(path.name + ".run.mcap")
+        record_simulation(data_cfg, duration_s, raw, f"blind{case['case']}")
+        with Recording(raw) as r:
+            blocks = list(r.blocks())
+        raw.unlink()
+    else:
+        ch = apply_effects(data_cfg.rolling_inputs(), effects)
+        blocks = instrument_blocks(data_cfg, ch, run_physics(data_cfg, ch, duration_s), case["noise_seed"], baseline)
+    if post is not None:
+        post(blocks, out["params"], np.random.default_rng(case["noise_seed"]))
     with RecordingWriter(path, meta) as w:
         for b in blocks:
             b.source = "measured"
@@ -96,33 +216,31 @@ def run_blind_check(cfg: RigConfig, n_cases: int, seed: int, duration_s: float =
                 make_measured(cfg, case, duration_s, path, baseline)
                 rec = load_record(path)
                 d = diagnose(rec, cfg, session=sess)
-                top = d.selected[0] if d.selected else None
-                pred = top.name if top else NONE
-                row = {**case, "predicted": pred, "selected": [c.name for c in d.selected],
-                       "fitted": top.params if top else {}, "uncertainty": top.uncertainty if top else {},
-                       "score": top.score if top else (d.ranking[0].score if d.ranking else None),
-                       "runner_up": d.ranking[1].name if len(d.ranking) > 1 else None,
+                sel = sorted(c.name for c in d.selected)
+                truth = case["truth"]
+                row = {**case, "selected": sel, "predicted": ", ".join(sel) or NONE,
+                       "verdicts": {c.name: c.verdict for c in d.selected + d.rejected}, "statement": d.statement,
+                       "fitted": {c.name: c.params for c in d.selected}, "findings": [f.kind for f in d.findings],
                        "held_out_shrinkage": d.shrinkage_held, "wall_s": time.perf_counter() - t,
                        "unexplained": d.unexplained[:6]}
-                truth = case["truth"]
-                row["correct"] = pred == (truth if truth in LIBRARY else NONE)
-                if truth in LIBRARY and pred == truth:
-                    e = LIBRARY[truth]
+                # right: every effect in the data found and none extra (none / outside: none at all)
+                row["correct"] = sel == truth
+                if row["correct"] and truth:
                     errs = {}
-                    for p in e.parameters:
-                        a, b = case["params"][p.name], top.params[p.name]  # type: ignore[union-attr]
-                        if p.name == "phase_rad":
-                            dd = abs((a - b + math.pi / 2) % math.pi - math.pi / 2)
-                            errs[p.name] = dd / math.pi
-                        elif p.discrete:
-                            errs[p.name] = abs(a - b)
-                        else:
-                            errs[p.name] = abs(a - b) / (p.hi - p.lo)
+                    for c in d.selected:
+                        for p in LIBRARY[c.name].parameters:
+                            a, b = case["effects"][c.name][p.name], c.params[p.name]
+                            if p.name == "phase_rad":
+                                errs[f"{c.name}.{p.name}"] = abs((a - b + math.pi / 2) % math.pi - math.pi / 2) / math.pi
+                            elif p.discrete:
+                                errs[f"{c.name}.{p.name}"] = abs(a - b)
+                            else:
+                                errs[f"{c.name}.{p.name}"] = abs(a - b) / (p.hi - p.lo)
                     row["param_error"] = errs
                 rows.append(row)
-                say(f"case {case['case']:2d} {truth:30s} -> {pred:30s} {'ok ' if row['correct'] else 'BAD'} "
-                    f"shrink {row['held_out_shrinkage'] if row['held_out_shrinkage'] is not None else float('nan'):.2f} "
-                    f"({row['wall_s']:.0f} s)")
+                label = ", ".join(truth) or (case["outside"]["kind"] + " (outside)" if case["outside"] else NONE)
+                say(f"case {case['case'] + 1}/{len(cases)} {label} -> {row['predicted']} "
+                    f"{'ok' if row['correct'] else 'WRONG'} - {d.statement} ({row['wall_s']:.0f} s)")
     finally:
         sess.close()
     return summarise(rows, seed, duration_s, time.perf_counter() - t0, baseline)
@@ -130,30 +248,44 @@ def run_blind_check(cfg: RigConfig, n_cases: int, seed: int, duration_s: float =
 
 def summarise(rows: list[dict[str, Any]], seed: int, duration_s: float, wall_s: float,
               baseline: str = BASELINE_TWIN) -> dict[str, Any]:
+    """The bench's scores: all-effects-right over library cases (single and combined),
+    per effect on its own, false attribution on none and outside cases (any effect
+    selected), held-out shrinkage and parameter error when right."""
     labels = candidates(baseline) + [NONE]
-    truths = candidates(baseline) + [NONE, "outside"]
-    conf = {t: {p: 0 for p in labels} for t in truths}
+    truths = candidates(baseline) + ["combined", NONE, OUTSIDE_KIND]
+    conf = {t: {p: 0 for p in labels + ["several"]} for t in truths}
     for r in rows:
-        conf[r["truth"]][r["predicted"]] += 1
-    lib = [r for r in rows if r["truth"] in LIBRARY]
-    neg = [r for r in rows if r["truth"] not in LIBRARY]
+        t = r["truth"][0] if len(r["truth"]) == 1 else ("combined" if r["truth"] else r["kind"])
+        p = r["selected"][0] if len(r["selected"]) == 1 else ("several" if r["selected"] else NONE)
+        conf[t][p] += 1
+    lib = [r for r in rows if r["kind"] == LIBRARY_KIND]
+    single = {n: [r for r in lib if r["truth"] == [n]] for n in candidates(baseline)}
+    neg = [r for r in rows if r["kind"] != LIBRARY_KIND]
     right = [r for r in lib if r["correct"]]
     shr = [r["held_out_shrinkage"] for r in right if r["held_out_shrinkage"] is not None]
-    perr = [v for r in right for k, v in r.get("param_error", {}).items() if k != "sleeper"]
+    perr = [v for r in right for k, v in r.get("param_error", {}).items() if not k.endswith(".sleeper")]
+    frac = lambda xs: sum(1 for r in xs if r["correct"]) / len(xs) if xs else None  # noqa: E731
     return {
         "cases": len(rows), "seed": seed, "duration_s": duration_s, "wall_s": wall_s, "baseline": baseline,
-        "top1_accuracy": len(right) / len(lib) if lib else None,
-        "false_attribution_rate": sum(1 for r in neg if r["predicted"] != NONE) / len(neg) if neg else None,
+        "all_effects_right": frac(lib),
+        "all_effects_right_combined": frac([r for r in lib if len(r["truth"]) > 1]),
+        "per_effect_alone": {n: frac(v) for n, v in single.items()},
+        "false_attribution_rate": (sum(1 for r in neg if r["selected"]) / len(neg)) if neg else None,
+        "false_attribution_by_kind": {k: sum(1 for r in neg if r["selected"] and
+                                             (r["outside"] or {}).get("kind", NONE) == k)
+                                      for k in [NONE, *OUTSIDE_CASES]},
         "median_heldout_shrinkage_when_right": float(np.median(shr)) if shr else None,
         "median_param_error_of_range": float(np.median(perr)) if perr else None,
-        "missing_clip_sleeper_error": [r["param_error"]["sleeper"] for r in right if "sleeper" in r.get("param_error", {})],
+        "missing_clip_sleeper_error": [v for r in right for k, v in r.get("param_error", {}).items()
+                                       if k.endswith(".sleeper")],
         "confusion": conf, "rows": rows,
     }
 
 
 def confusion_table(summary: dict[str, Any]) -> str:
-    """The confusion matrix as a Markdown table (truth rows, predicted columns)."""
-    labels = candidates(summary.get("baseline", BASELINE_TWIN)) + [NONE]
+    """The confusion matrix as a Markdown table (truth rows: each effect alone, the
+    combinations, none, outside; predicted columns: one effect, several, none)."""
+    labels = candidates(summary.get("baseline", BASELINE_TWIN)) + ["several", NONE]
     short = {n: n.split("_")[0][:6] + (str(LIBRARY[n].brief_item) if n in LIBRARY else "") for n in labels}
     head = "| truth \\ predicted | " + " | ".join(short[n] for n in labels) + " |"
     lines = [head, "|" + "---|" * (len(labels) + 1)]

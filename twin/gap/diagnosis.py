@@ -44,6 +44,24 @@ from twin.gap.record import Record, RecordError
 Z_SIGNIFICANT = 3.0
 MIN_SCORE = 10.0  # held-out chi-square drop (after the BIC penalty) for an effect to count
 MAX_EFFECTS = 3
+# Accepting an effect (judged on the held-out half, with every selected effect applied):
+# its footprint is where its fitted response moves a feature by at least FOOTPRINT_Z
+# held-out sigmas - where its physics says it acts. It "explains" when it removes at least
+# ACCEPT_SHARE of the held-out chi-square over the footprint's significant cells and leaves
+# at most ACCEPT_RESIDUAL of those cells significant; it "partly explains" from PARTIAL_SHARE;
+# below that it is rejected. A residual inside the footprint of an effect fitted at the edge
+# of its prior is that effect's, not evidence for a later one.
+FOOTPRINT_Z = 1.0
+ACCEPT_SHARE = 0.5
+ACCEPT_RESIDUAL = 0.25
+PARTIAL_SHARE = 0.2
+ACCEPT_RULE = (f"An effect counts where its fitted response moves the features by at least {FOOTPRINT_Z:g} held-out "
+               f"sigma (its footprint): it explains when, with every selected effect applied, it removes at least "
+               f"{100 * ACCEPT_SHARE:.0f} % of the held-out chi-square over the footprint's significant cells and "
+               f"leaves at most {100 * ACCEPT_RESIDUAL:.0f} % of them significant; it partly explains from "
+               f"{100 * PARTIAL_SHARE:.0f} %; otherwise it is rejected and the gap reported unexplained. A parameter "
+               "at the edge of its prior range is reported as such, and the residual in its footprint is not "
+               "credited to another effect.")
 SURROGATE_S = 4.0  # length of the effect-response runs (s of simulated time)
 GRID = 41  # fit grid per continuous parameter
 FLOOR = {"bands": 0.3, "ring": 5.0, "sleeper": 0.7}  # model-form floor of each feature's band (dB, N, dB)
@@ -232,6 +250,12 @@ class Candidate:
     penalty: float
     score: float
     note: str = ""
+    # the acceptance rule's evidence (see ACCEPT_RULE), set for the selected effects
+    verdict: str = ""  # "explains", "partly explains" or "rejected: why"
+    share_in_footprint: float | None = None
+    residual_in_footprint: float | None = None
+    footprint_cells: int = 0
+    at_edge: list[str] = field(default_factory=list)  # "name at the upper edge of its prior [lo, hi]"
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -259,6 +283,8 @@ class Diagnosis:
     held_ok: NDArray[np.bool_] | None = field(repr=False, default=None)  # flat: the held-out half saw the cell
     findings: list[Any] = field(default_factory=list)  # twin.gap.checks.Finding: the checks before any fit
     baseline: str = BASELINE_TWIN  # the twin the gap is measured against (twin.gap.effects.BASELINES)
+    rejected: list[Candidate] = field(default_factory=list)  # selected by score, then refused by the rule
+    statement: str = ""  # the diagnosis in one sentence (explained / partly explained / unexplained)
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -277,6 +303,9 @@ class Diagnosis:
             "twin_runs": self.n_runs,
             "findings": [f.as_dict() for f in self.findings],
             "baseline": self.baseline,
+            "rejected": [c.as_dict() for c in self.rejected],
+            "statement": self.statement,
+            "acceptance_rule": ACCEPT_RULE,
         }
 
 
@@ -337,6 +366,75 @@ def _describe_cells(layout: Layout, mask: NDArray[np.bool_], z: NDArray[np.float
             out.append(f"vertical force {lo / 1e3:g}-{hi / 1e3:g} kHz at sleepers {', '.join(str(s + 1) for s in sl[:12])}"
                        + (" ..." if sl.size > 12 else ""))
     return out
+
+
+def _edges(e: Effect, params: dict[str, float]) -> list[str]:
+    """The fitted parameters that sit on an end of their prior range (a periodic phase
+    and a searched sleeper have none)."""
+    out = []
+    for p in e.parameters:
+        if p.discrete or p.name == "phase_rad":
+            continue
+        v = params[p.name]
+        tol = 1e-9 * (p.hi - p.lo)
+        if v <= p.lo + tol or v >= p.hi - tol:
+            out.append(f"{p.name} at the {'lower' if v <= p.lo + tol else 'upper'} edge of its prior "
+                       f"[{p.lo:g}, {p.hi:g}] {p.unit}")
+    return out
+
+
+def judge(selected: list[Candidate], deltas: list[NDArray[np.float64]], zB: NDArray[np.float64],
+          z_after: NDArray[np.float64], sB: NDArray[np.float64], okB: NDArray[np.bool_]) -> None:
+    """Set each selected candidate's verdict by the acceptance rule (ACCEPT_RULE), in
+    the order they were selected; ``deltas``: each one's fitted response (flat),
+    ``zB`` / ``z_after``: the held-out gap in sigmas before / with all of them applied."""
+    spent = np.zeros(zB.size, bool)  # footprints of effects fitted at their prior's edge
+    for c, d in zip(selected, deltas):
+        c.at_edge = _edges(LIBRARY[c.name], c.params)
+        fp = okB & (np.abs(np.nan_to_num(d)) >= FOOTPRINT_Z * np.where(okB, sB, np.inf))
+        sig = fp & (np.abs(zB) > Z_SIGNIFICANT) & ~spent
+        c.footprint_cells = int(np.sum(fp))
+        if not sig.any():
+            shadowed = (fp & spent & (np.abs(zB) > Z_SIGNIFICANT)).any()
+            c.verdict = ("rejected: it acts only where an effect at its prior's edge left a residual" if shadowed
+                         else "rejected: it acts nowhere the held-out gap is significant")
+            if c.at_edge:
+                spent |= fp
+            c.share_in_footprint = c.residual_in_footprint = None
+            continue
+        if c.at_edge:
+            spent |= fp
+        share = float(1.0 - loss(z_after[sig]) / loss(zB[sig]))
+        resid = float(np.mean(np.abs(z_after[sig]) > Z_SIGNIFICANT))
+        c.share_in_footprint, c.residual_in_footprint = share, resid
+        if share >= ACCEPT_SHARE and resid <= ACCEPT_RESIDUAL:
+            c.verdict = "explains"
+        elif share >= PARTIAL_SHARE:
+            c.verdict = "partly explains"
+        else:
+            c.verdict = (f"rejected: it removes {100 * share:.0f} % of the held-out gap where it acts "
+                         f"(needs {100 * PARTIAL_SHARE:.0f} %)")
+
+
+def statement(selected: list[Candidate], unexplained: list[str], where: list[str]) -> str:
+    """The diagnosis in one sentence, by the acceptance rule."""
+    ok = [c for c in selected if c.verdict in ("explains", "partly explains")]
+    if not where:
+        return "no significant gap"
+    if not ok:
+        return "unexplained: " + "; ".join(where[:6]) + (" ..." if len(where) > 6 else "")
+    full = [c.name for c in ok if c.verdict == "explains"]
+    part = [c.name for c in ok if c.verdict == "partly explains"]
+    head = []
+    if full:
+        head.append("explained by " + " and ".join(full))
+    if part:
+        head.append("partly explained by " + " and ".join(part))
+    text = ", ".join(head)
+    if unexplained or part:
+        text += "; the rest unexplained" + (": " + "; ".join(unexplained[:6]) + (" ..." if len(unexplained) > 6 else "")
+                                             if unexplained else "")
+    return text
 
 
 def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | None = None, n_seeds: int = 3,
@@ -511,28 +609,46 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
 
         # verification: the twin re-run with the selected effects -----------------------
         t3 = time.perf_counter()
-        z_after = gap_after = twin_after = rec_after = None
+        sig_mask = okB & (np.abs(zB) > Z_SIGNIFICANT)
+
+        def deltas_of(sel):  # noqa: ANN001, ANN202
+            out = []
+            for c in sel:
+                resp = responses[c.name]
+                out.append(resp.delta[next(i for i, g in enumerate(resp.grid) if g == c.params)])
+            return out
+
+        def verify_set(sel):  # noqa: ANN001, ANN202
+            """(z_after held out, gap after, twin after, its record) with ``sel`` applied."""
+            if not sel:
+                return None, None, None, None
+            if not verify:
+                dsum = np.nan_to_num(np.sum(deltas_of(sel), axis=0))
+                return np.where(okB, (yB - muB - dsum) / sB, 0.0), y_all - (mu + dsum), mu + dsum, None
+            eff = {**cfg.effects, **{c.name: c.params for c in sel}}
+            chv = apply_effects(base_in, eff)
+            physv = run_physics(cfg, chv, D) if (chv.physics_changed or chv.inputs != base_in) else phys0
+            recv = instrument_record(cfg, chv, physv, 1000, baseline=view)
+            fv = features_of(recv, cfg)
+            tw = mu + (layout.flat(fv.combine()) - base0)
+            twB = muB + (layout.flat(fv.combine(B, 2)) - layout.flat(f0_seg.combine(B, 2)))
+            return np.where(okB, (yB - twB) / sB, 0.0), y_all - tw, tw, recv
+
+        z_after, gap_after, twin_after, rec_after = verify_set(selected)
+        rejected: list[Candidate] = []
+        n_verify = 1 if selected and verify else 0
+        while selected:  # judge; drop the rejected and verify the rest again (each pass drops one at least)
+            judge(selected, deltas_of(selected), zB, z_after, sB, okB)
+            bad = [c for c in selected if c.verdict.startswith("rejected")]
+            if not bad:
+                break
+            rejected += bad
+            selected = [c for c in selected if not c.verdict.startswith("rejected")]
+            say("rejected: " + "; ".join(f"{c.name} ({c.verdict[len('rejected: '):]})" for c in bad))
+            z_after, gap_after, twin_after, rec_after = verify_set(selected)
+            n_verify += 1 if selected and verify else 0
         shrink = None
         by_ch: dict[str, float] = {}
-        sig_mask = okB & (np.abs(zB) > Z_SIGNIFICANT)
-        if selected and verify:
-            eff = {**cfg.effects, **{c.name: c.params for c in selected}}
-            chv = apply_effects(base_in, eff)
-            if chv.physics_changed or chv.inputs != base_in:
-                physv = run_physics(cfg, chv, D)
-            else:
-                physv = phys0
-            recv = instrument_record(cfg, chv, physv, 1000, baseline=view)
-            rec_after = recv
-            fv = features_of(recv, cfg)
-            twin_after = mu + (layout.flat(fv.combine()) - base0)
-            twin_after_B = muB + (layout.flat(fv.combine(B, 2)) - layout.flat(f0_seg.combine(B, 2)))
-            z_after = np.where(okB, (yB - twin_after_B) / sB, 0.0)
-            gap_after = y_all - twin_after
-        elif selected:
-            twin_after = mu + chosen_delta
-            z_after = np.where(okB, (yB - muB - chosen_delta) / sB, 0.0)
-            gap_after = y_all - twin_after
         if sig_mask.any():
             zb2 = np.sum(zB[sig_mask] ** 2)
             za = zB if z_after is None else z_after
@@ -551,8 +667,8 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         charac = _characteristic(cfg, measured, rec0, rec_after)
         timing["total_s"] = time.perf_counter() - t_all
         return Diagnosis(layout, selected, ranking, zB, z_after, y_all - mu, gap_after, shrink, by_ch, unexplained,
-                         where, timing, runs.n_runs - n_runs0 + 1 + (1 if selected and verify else 0), y_all, mu,
-                         twin_after, charac, okB, findings, view)
+                         where, timing, runs.n_runs - n_runs0 + 1 + n_verify, y_all, mu,
+                         twin_after, charac, okB, findings, view, rejected, statement(selected, unexplained, where))
     finally:
         if session is None:
             sess.close()

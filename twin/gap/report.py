@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from recordings.compare import band_label
-from twin.gap.diagnosis import Z_SIGNIFICANT, Diagnosis
+from twin.gap.diagnosis import ACCEPT_RULE, Z_SIGNIFICANT, Diagnosis
 from twin.gap.effects import LIBRARY
 from twin.gap.features import BAND_CENTRES_HZ, N_SECTORS, SLEEPER_BANDS_HZ
 
@@ -149,8 +149,14 @@ def write_report(d: Diagnosis, out: Path, measured: str, config: str, effects: l
         + ", ".join(f"{k} = {v:.4g} &plusmn; {c.uncertainty.get(k, float('nan')):.2g}" for k, v in c.params.items())
         + f"</td><td>{c.chi2_held_before:.0f} &rarr; {c.chi2_held_after:.0f}</td><td>{c.penalty:.1f}</td>"
         f"<td><b>{c.score:.1f}</b></td></tr>" for c in d.ranking)
-    verdict = ("selected: " + ", ".join(f"<b>{html.escape(c.name)}</b>" for c in d.selected)) if d.selected else \
-        "<b>no candidate explains a significant gap</b>"
+    verdict = f"<b>{html.escape(d.statement or 'no candidate explains a significant gap')}</b>"
+    verdict += "".join(
+        f"<br>{html.escape(c.verdict)} by <b>{html.escape(c.name)}</b>: "
+        f"{100 * (c.share_in_footprint or 0.0):.0f} % of the held-out gap removed where it acts "
+        f"({c.footprint_cells} cells), {100 * (c.residual_in_footprint or 0.0):.0f} % of them still significant"
+        + "".join(f"; {html.escape(x)}" for x in c.at_edge) for c in d.selected)
+    verdict += "".join(f"<br>{html.escape(c.verdict)} ({html.escape(c.name)})" for c in d.rejected)
+    verdict += f"<br><small>rule: {html.escape(ACCEPT_RULE)}</small>"
     shrink = "" if d.shrinkage_held is None else f"<p>held-out gap shrinkage: <b>{100 * d.shrinkage_held:.0f} %</b> " \
         "(chi-square over the cells significant before, re-simulated with the fitted effects)</p>"
     keych = [c for c in lay.channels if c in ("wheel1/dynamometer/Z", "wheel1/dynamometer/Y", "wheel1/axlebox/Z")

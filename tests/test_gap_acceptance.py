@@ -1,0 +1,127 @@
+"""The acceptance rule of the gap diagnosis (issue 19, scope 3): an effect counts only
+where it explains - a real share of the held-out gap removed where its physics acts, no
+structured residual left there, a parameter at its prior's edge said - and the
+diagnosis says "unexplained" otherwise. Synthetic held-out gaps, so each branch is hit
+by construction."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from twin.gap.diagnosis import ACCEPT_RULE, Candidate, judge, statement
+
+N = 200
+
+
+def _cand(name, params):
+    return Candidate(name, 0, dict(params), {}, 0.0, 0.0, 0.0, 0.0, 0.0, 20.0)
+
+
+def _case(gap_cells, gap_z, delta_cells, delta_z, after_z=None):
+    zB = np.zeros(N)
+    zB[gap_cells] = gap_z
+    d = np.zeros(N)
+    d[delta_cells] = delta_z  # in units of sigma (sB = 1)
+    z_after = zB - d if after_z is None else after_z
+    return zB, d, z_after
+
+
+def test_an_effect_that_removes_the_gap_where_it_acts_explains():
+    zB, d, za = _case(slice(0, 20), 6.0, slice(0, 30), 6.0)
+    za[20:30] = 0.0  # outside the gap the response is within the noise in the held-out half
+    c = _cand("guiding_block_mass", {"extra_mass_kg": 8.0})
+    judge([c], [d], zB, za, np.ones(N), np.ones(N, bool))
+    assert c.verdict == "explains" and c.share_in_footprint == pytest.approx(1.0) and c.residual_in_footprint == 0.0
+    assert c.footprint_cells == 30 and not c.at_edge
+    assert statement([c], [], ["wheel1/dynamometer/Z 100-160 Hz"]) == "explained by guiding_block_mass"
+
+
+def test_a_structured_residual_makes_it_partial_and_the_rest_unexplained():
+    # the effect removes part of the gap in its cells and leaves most of them significant
+    zB, d, za = _case(slice(0, 20), 8.0, slice(0, 20), 3.0)
+    c = _cand("roughness_level", {"extra_db": 5.0})
+    judge([c], [d], zB, za, np.ones(N), np.ones(N, bool))
+    assert c.verdict == "partly explains"
+    assert 0.2 <= c.share_in_footprint < 0.7 and c.residual_in_footprint == 1.0
+    s = statement([c], ["wheel1/dynamometer/Z 1000-5000 Hz: measured above the twin"], ["x"])
+    assert s.startswith("partly explained by roughness_level; the rest unexplained: wheel1/dynamometer/Z")
+
+
+def test_an_effect_acting_where_there_is_no_gap_is_rejected():
+    zB, d, za = _case(slice(0, 20), 6.0, slice(100, 140), 4.0, after_z=None)
+    za = zB.copy()
+    c = _cand("sleeper_bolts", {"stiffening": 2.0})
+    judge([c], [d], zB, za, np.ones(N), np.ones(N, bool))
+    assert c.verdict.startswith("rejected: it acts nowhere the held-out gap is significant")
+    # and one that barely moves the gap where it acts
+    zB, d, za = _case(slice(0, 20), 6.0, slice(0, 20), 1.0, after_z=np.r_[np.full(20, 5.8), np.zeros(N - 20)])
+    judge([c], [d], zB, za, np.ones(N), np.ones(N, bool))
+    assert c.verdict.startswith("rejected: it removes") and c.share_in_footprint < 0.2
+    assert statement([c], ["a"], ["a", "b"]).startswith("unexplained: a; b")
+
+
+def test_an_effect_at_its_priors_edge_is_said_and_its_residual_not_credited_to_another():
+    # the first effect is fitted at the top of its range (the truth lies beyond) and leaves
+    # a residual in its own cells; a second effect acting in the same cells gets no credit
+    zB = np.zeros(N)
+    zB[:20] = 9.0
+    d1 = np.zeros(N)
+    d1[:20] = 5.0
+    d2 = np.zeros(N)
+    d2[:20] = 4.0
+    za = zB - d1 - d2
+    c1 = _cand("guiding_block_mass", {"extra_mass_kg": 15.0})
+    c2 = _cand("roughness_level", {"extra_db": 6.0})
+    judge([c1, c2], [d1, d2], zB, za, np.ones(N), np.ones(N, bool))
+    assert c1.at_edge == ["extra_mass_kg at the upper edge of its prior [3, 15] kg"]
+    assert c1.verdict == "explains"
+    assert c2.verdict == "rejected: it acts only where an effect at its prior's edge left a residual"
+    assert statement([c1], [], ["x"]) == "explained by guiding_block_mass"
+
+
+def test_no_gap_is_no_gap_and_the_rule_is_stated():
+    assert statement([], [], []) == "no significant gap"
+    assert "footprint" in ACCEPT_RULE and "50 %" in ACCEPT_RULE and "edge" in ACCEPT_RULE
+
+
+def test_the_bench_holds_combinations_outside_kinds_and_twin_recordings():
+    import collections
+
+    from twin.config import load_config
+    from twin.gap.blind import OUTSIDE_CASES, draw_cases
+    from twin.gap.effects import candidates
+
+    cases = draw_cases(60, 11, load_config(None))
+    kinds = collections.Counter(c["kind"] for c in cases)
+    lib = [c for c in cases if c["kind"] == "library"]
+    assert kinds["outside"] >= 15 and kinds["none"] >= 6 and len(lib) == 60 - kinds["outside"] - kinds["none"]
+    assert sum(1 for c in lib if len(c["truth"]) > 1) >= len(lib) / 3  # two or three effects at once
+    assert all(2 <= len(c["truth"]) <= 3 for c in lib if len(c["truth"]) > 1)
+    assert len({c["outside"]["kind"] for c in cases if c["outside"]}) >= 5  # at least five outside kinds
+    alone = collections.Counter(c["truth"][0] for c in lib if len(c["truth"]) == 1)
+    assert set(alone) == set(candidates()) and max(alone.values()) - min(alone.values()) <= 1
+    assert all(set(c["effects"]) == set(c["truth"]) for c in cases)
+    assert all(c["outside"]["kind"] in OUTSIDE_CASES for c in cases if c["outside"])
+    assert len({c["roughness_seed"] for c in cases}) == 60
+    assert draw_cases(1, 3, load_config(None))[0]["kind"] == "none"
+
+
+def test_an_outside_case_is_written_without_the_library_and_names_nothing(tmp_path):
+    import json
+
+    from recordings.mcap_file import Recording
+    from twin.config import load_config
+    from twin.gap.blind import make_measured
+    from twin.gap.checks import data_findings
+    from twin.gap.record import load_record
+
+    cfg = load_config(None)
+    p = tmp_path / "swap.mcap"
+    make_measured(cfg, {"case": 0, "kind": "outside", "roughness_seed": 7, "noise_seed": 70, "effects": {},
+                        "outside": {"kind": "swapped_axes", "params": {"wheel": 2.0}}}, 1.0, p)
+    with Recording(p) as r:
+        run = r.metadata["vtrack.run"]
+    assert run["source"] == "measured" and "effects" not in run and "swapped" not in json.dumps(run)
+    rec = load_record(p)
+    assert [f.kind for f in data_findings(rec, cfg)] == ["axis"]  # the checks see it, as on a miswired rig
