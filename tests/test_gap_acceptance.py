@@ -125,3 +125,20 @@ def test_an_outside_case_is_written_without_the_library_and_names_nothing(tmp_pa
     assert run["source"] == "measured" and "effects" not in run and "swapped" not in json.dumps(run)
     rec = load_record(p)
     assert [f.kind for f in data_findings(rec, cfg)] == ["axis"]  # the checks see it, as on a miswired rig
+
+
+def test_a_sector_the_half_barely_touched_is_no_mean_force():
+    # a sector crossed for 62 samples in one half (2.4 ms at 25.6 kHz: the dynamics, not a
+    # mean) made every recording of the twin itself "unexplained" at that sector
+    from twin.gap.features import N_SECTORS, SegmentFeatures
+
+    nseg = 4
+    ring_n = np.full((nseg, 1, N_SECTORS), 1400.0)
+    ring_n[:, 0, 14] = 0.0
+    ring_n[3, 0, 14] = 62.0
+    ring_sum = ring_n * 4500.0
+    ring_sum[3, 0, 14] = 62.0 * 4600.0
+    f = SegmentFeatures(["wheel1/dynamometer/Z"], ["wheel1/dynamometer/Z"], np.zeros((nseg, 1, 21)), ring_sum, ring_n,
+                        np.ones((nseg, 2, 200)), np.ones((nseg, 2, 200)))
+    ring = f.combine()["ring"][0]
+    assert np.isnan(ring[14]) and np.allclose(np.delete(ring, 14), 4500.0)

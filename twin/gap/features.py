@@ -29,6 +29,9 @@ from twin.gap.record import Record
 SEGMENT_S = 0.25
 EDGE_S = 0.05  # the band-pass's edges (and the run's first instants) stay out of the ring and sleeper sums
 N_SECTORS = 16
+# a sector mean over fewer samples than this share of a typical sector's (in the same
+# set of segments) is a few milliseconds of the dynamics, not a mean force: left out
+RING_MIN_SHARE = 0.25
 SLEEPER_BANDS_HZ = ((1600.0, 3200.0), (3200.0, 6000.0))
 BAND_CENTRES_HZ = np.array([10 ** (k / 10) for k in range(20, 41)])  # 100 Hz .. 10 kHz
 BAND_EDGES_HZ = np.column_stack([BAND_CENTRES_HZ * 2 ** (-1 / 6), BAND_CENTRES_HZ * 2 ** (1 / 6)])
@@ -68,7 +71,9 @@ class SegmentFeatures:
             bb = self.bands[idx]
             n_ok = np.sum(np.isfinite(bb), axis=0)
             b = np.where(n_ok > 0, np.nansum(bb, axis=0) / np.maximum(n_ok, 1), np.nan)
-            ring = self.ring_sum[idx].sum(axis=0) / self.ring_n[idx].sum(axis=0)
+            rn = self.ring_n[idx].sum(axis=0)
+            typical = np.array([np.median(r[r > 0]) if np.any(r > 0) else 0.0 for r in rn])[:, None]
+            ring = np.where(rn >= RING_MIN_SHARE * typical, self.ring_sum[idx].sum(axis=0) / rn, np.nan)
             sl = 10 * np.log10(sls / sln)
         return {"bands": b, "ring": ring, "sleeper": np.where(np.isfinite(sl), sl, np.nan)}
 
