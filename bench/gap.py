@@ -32,6 +32,8 @@ def main() -> None:
     ap.add_argument("--cases", type=int, default=30)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--bench-duration", type=float, default=10.0)
+    ap.add_argument("--dask-workers", default="1,2", help="Dask local cluster sizes to time the same diagnosis on "
+                    "('' skips; needs dask[distributed], which the test extra installs)")
     args = ap.parse_args()
     from bench.benchmarks_md import write_section
     from twin.config import load_config
@@ -58,11 +60,29 @@ def main() -> None:
         f"--bench-duration {args.bench_duration:g}` on {platform.machine()}, {os.cpu_count()} cores "
         f"({time.strftime('%Y-%m-%d')}).",
         "",
-        f"- `vtrack gap` on a {args.duration:g} s recording, whole library (10 effects), 2 worker processes: "
+        f"- `vtrack gap` on a {args.duration:g} s recording, whole library (every candidate against the configured twin), 2 local worker processes: "
         f"**{wall:.0f} s** wall end to end "
         f"(target 300 s); {g['twin_runs']} twin runs; phases {json.dumps({k: round(v, 1) for k, v in g['timing_s'].items()})}.",
         f"  Planted: sleeper_bolts stiffening 2.0 -> selected: {sel}; held-out shrinkage {shr}.",
     ]
+    for nw in [int(x) for x in args.dask_workers.split(",") if x.strip()]:
+        # the same diagnosis over a Dask local cluster (worker processes, one thread each),
+        # the cluster started before the clock: what a rig team with a scheduler running sees
+        from dask.distributed import LocalCluster
+
+        print(f"Dask local cluster, {nw} worker(s) ...", file=sys.stderr, flush=True)
+        with LocalCluster(n_workers=nw, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+            t = time.perf_counter()
+            r = subprocess.run([*cmd[:-1], "--scheduler", cl.scheduler_address, "--json"], capture_output=True,
+                               text=True, cwd=ROOT)
+            wall_d = time.perf_counter() - t
+        if r.returncode != 0:
+            raise SystemExit(r.stderr)
+        gd = json.loads(r.stdout)
+        same = [c["name"] for c in gd["selected"]] == [c["name"] for c in g["selected"]]
+        lines.append(f"- The same over a Dask local cluster of {nw} worker process{'es' if nw > 1 else ''} "
+                     f"(`--scheduler`): **{wall_d:.0f} s** wall, {gd['twin_runs']} twin runs, the same selection: "
+                     f"{'yes' if same else 'NO'}.")
     if args.cases:
         out = d / "blind.json"
         cmd = [*VTRACK, "gap-bench", "--cases", str(args.cases), "--seed", str(args.seed), "--duration",

@@ -338,3 +338,20 @@ def test_effects_the_twin_models_are_no_candidates_against_it():
     assert all(LIBRARY[n].modelled_by_twin for n in set(LIBRARY) - set(twin))
     with pytest.raises(ValueError, match="baseline"):
         candidates("rig")
+
+
+def test_gap_runs_its_twin_runs_on_a_dask_local_cluster(tmp_path):
+    from dask.distributed import LocalCluster
+
+    cfg = load_config(None)
+    good = _measured(cfg, tmp_path, {}, duration=1.5, baseline="twin")
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+        r = subprocess.run([*VTRACK, "gap", str(good), "--effects", "roughness_level", "--seeds", "2", "--out",
+                            str(tmp_path / "d"), "--json", "--scheduler", cl.scheduler_address],
+                           capture_output=True, text=True, cwd=ROOT, timeout=900)
+    assert r.returncode == 0, r.stderr[-2000:]
+    s = json.loads(r.stdout)
+    assert s["selected"] == [] and s["twin_runs"] >= 4  # the baseline seed and the effect's knots ran on Dask
+    r = subprocess.run([*VTRACK, "gap", str(good), "--out", str(tmp_path / "e"), "--scheduler", "tcp://127.0.0.1:9"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "--scheduler" in r.stderr

@@ -733,7 +733,10 @@ def cmd_gap(args: argparse.Namespace) -> int:
             from dask.distributed import Client
         except ImportError:
             raise BadInput("--scheduler needs Dask: pip install 'dask[distributed]'") from None
-        executor = Client(args.scheduler)
+        try:
+            executor = Client(args.scheduler, timeout=10)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise BadInput(f"--scheduler {args.scheduler}: no Dask scheduler answers there ({exc.__class__.__name__})") from None
     sess = GapSession(cfg, args.workers, executor, args.baseline)
     try:
         d = diagnose(rec, cfg, names, n_seeds=args.seeds, session=sess,
