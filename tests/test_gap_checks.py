@@ -118,6 +118,7 @@ def test_the_diagnosis_reports_a_preload_mismatch_and_fits_nothing(tmp_path, _se
     assert [f.kind for f in d.findings] == ["preload"]
     assert "-5.0 %" in d.findings[0].message
     assert d.selected == [] and d.summary()["findings"][0]["blocks_fitting"]
+    assert d.statement.startswith("no effect fitted: the data's operating condition")
 
 
 def test_the_sleeper_passing_line_witnesses_the_speed():

@@ -668,7 +668,9 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         timing["total_s"] = time.perf_counter() - t_all
         return Diagnosis(layout, selected, ranking, zB, z_after, y_all - mu, gap_after, shrink, by_ch, unexplained,
                          where, timing, runs.n_runs - n_runs0 + 1 + n_verify, y_all, mu,
-                         twin_after, charac, okB, findings, view, rejected, statement(selected, unexplained, where))
+                         twin_after, charac, okB, findings, view, rejected,
+                         "no effect fitted: the data's operating condition is not the file's (see the checks)"
+                         if any(f.blocks_fitting for f in findings) else statement(selected, unexplained, where))
     finally:
         if session is None:
             sess.close()
