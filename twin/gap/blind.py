@@ -61,12 +61,16 @@ def _condition(cfg: RigConfig, **scale: float) -> RigConfig:
     return dataclasses.replace(cfg, condition=dataclasses.replace(c, **{k: getattr(c, k) * v for k, v in scale.items()}))
 
 
+def _dynamometer(blocks: list[Any], th: dict[str, float]) -> Any:
+    """The block of the dynamometer of wheel ``th["wheel"]`` (columns X, Y, Z)."""
+    return next(b for b in blocks if b.instrument == f"wheel{int(th['wheel'])}/dynamometer")
+
+
 def _post_gain(blocks: list[Any], th: dict[str, float], rng: np.random.Generator) -> None:
     """One channel's calibration off (a wrong sensitivity typed into the DAQ)."""
-    dyn = [b for b in blocks if b.instrument.endswith("/dynamometer")]
-    b = dyn[int(th["wheel"]) - 1]
+    b = _dynamometer(blocks, th)
     b.values = b.values.copy()
-    b.values[:, b.channels.index(b.channels[-1])] *= th["gain"]  # Z: the static load shows it
+    b.values[:, 2] *= th["gain"]  # Z: the static load shows it
 
 
 def _post_mains(blocks: list[Any], th: dict[str, float], rng: np.random.Generator) -> None:
@@ -81,7 +85,7 @@ def _post_mains(blocks: list[Any], th: dict[str, float], rng: np.random.Generato
 
 def _post_swap(blocks: list[Any], th: dict[str, float], rng: np.random.Generator) -> None:
     """Two dynamometer axes swapped in the wiring (Y and Z of one wheel)."""
-    b = [x for x in blocks if x.instrument.endswith("/dynamometer")][int(th["wheel"]) - 1]
+    b = _dynamometer(blocks, th)
     v = b.values.copy()
     v[:, [1, 2]] = v[:, [2, 1]]
     b.values = v

@@ -210,6 +210,10 @@ class Response:
     delta: NDArray[np.float64]  # (len(grid), n_features)
     note: str = ""
 
+    def at(self, params: dict[str, float]) -> NDArray[np.float64]:
+        """The response at one of its grid points (a fitted candidate's parameters)."""
+        return self.delta[next(i for i, g in enumerate(self.grid) if g == params)]
+
 
 def _knots(e: Effect) -> list[float]:
     p = e.parameters[0]
@@ -602,9 +606,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
                 break
             best = cands[0]
             selected.append(best)
-            resp = responses[best.name]
-            gi = next(i for i, g in enumerate(resp.grid) if g == best.params)
-            chosen_delta = chosen_delta + np.nan_to_num(resp.delta[gi])
+            chosen_delta = chosen_delta + np.nan_to_num(responses[best.name].at(best.params))
         timing["selection_s"] = time.perf_counter() - t2
 
         # verification: the twin re-run with the selected effects -----------------------
@@ -612,11 +614,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         sig_mask = okB & (np.abs(zB) > Z_SIGNIFICANT)
 
         def deltas_of(sel):  # noqa: ANN001, ANN202
-            out = []
-            for c in sel:
-                resp = responses[c.name]
-                out.append(resp.delta[next(i for i, g in enumerate(resp.grid) if g == c.params)])
-            return out
+            return [responses[c.name].at(c.params) for c in sel]
 
         def verify_set(sel):  # noqa: ANN001, ANN202
             """(z_after held out, gap after, twin after, its record) with ``sel`` applied."""
