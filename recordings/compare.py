@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import signal, stats
 
-from recordings.mcap_file import Recording
+from recordings.mcap_file import Recording, RecordingError
 
 F_LO, F_HI = 100.0, 10000.0
 
@@ -69,20 +69,40 @@ class Series:
 
 SpansOf = Callable[[str], NDArray[np.float64]]
 """The sleeper spans (m, ring order) of the rig a recording's configuration TOML
-describes - the twin's configuration layer knows how to read one
-(:func:`twin.config.spans_from_toml`); this room only receives the function."""
+describes - for recordings older than the ``ring_spans_m`` key; the twin's configuration
+layer knows how to read one (:func:`twin.config.spans_from_toml`), this room only
+receives the function."""
+
+
+def ring_spans(rec: Recording, spans_of: SpansOf | None = None) -> NDArray[np.float64] | None:
+    """The ring's sleeper spans (m, ring order) a recording states: its ``vtrack.rig``
+    ``ring_spans_m``, else its configuration read by ``spans_of``; None when it states
+    neither (a measured file imported without a rig layout)."""
+    rig = rec.metadata.get("vtrack.rig", {})
+    if rig.get("ring_spans_m"):
+        try:
+            spans = np.asarray(json.loads(rig["ring_spans_m"]), float)
+        except (ValueError, TypeError):
+            raise RecordingError(f"{rec.path}: vtrack.rig ring_spans_m is not a JSON list of spans in m") from None
+        if spans.ndim != 1 or spans.size < 2 or not np.all(np.isfinite(spans)) or np.any(spans <= 0):
+            raise RecordingError(f"{rec.path}: vtrack.rig ring_spans_m must list at least two positive spans in m")
+        return spans
+    if rig.get("config_toml") and spans_of is not None:
+        return np.asarray(spans_of(rig["config_toml"]), float)
+    return None
 
 
 def _unwrapped_position(rec: Recording, spans_of: SpansOf | None) -> tuple[NDArray, NDArray] | None:
+    """(times, arc unwrapped over laps, m) of wheel 1; None without positions or
+    without the ring's length (a lap count alone does not give a distance)."""
     if "wheel1/position" not in rec.instruments:
+        return None
+    spans = ring_spans(rec, spans_of)
+    if spans is None:
         return None
     t, v, _ = rec.read("wheel1/position")
     info = rec.instruments["wheel1/position"]
-    circ = None
-    cfg = rec.metadata.get("vtrack.rig", {}).get("config_toml")
-    if cfg and spans_of is not None:
-        circ = float(np.sum(spans_of(cfg)))
-    circ = circ or 4 * math.pi
+    circ = float(np.sum(spans))
     i_arc = info.channels.index("arc") if "arc" in info.channels else 0
     i_lap = info.channels.index("lap") if "lap" in info.channels else 2
     return t, v[:, i_arc] + v[:, i_lap] * circ
@@ -93,7 +113,8 @@ def alignment(a: Recording, b: Recording, spans_of: SpansOf | None = None) -> tu
     (``spans_of``: the rig's ring from a recording's configuration, for the lap length)."""
     pa, pb = _unwrapped_position(a, spans_of), _unwrapped_position(b, spans_of)
     if pa is None or pb is None:
-        return 0.0, "time"
+        has_pos = "wheel1/position" in a.instruments and "wheel1/position" in b.instruments
+        return 0.0, "time (a recording does not state the ring's spans)" if has_pos else "time"
     ta, sa = pa
     tb, sb = pb
     if np.any(np.diff(sb) <= 0) or not (sb[0] <= sa[0] <= sb[-1] or sa[0] <= sb[0] <= sa[-1]):
@@ -193,12 +214,11 @@ def _passby(rec: Recording, inst: str, t: NDArray, xa: NDArray, xb: NDArray, spa
     over the sensor sleeper, with a note on what was used."""
     from sensors.instruments import passby_windows
 
-    cfg = rec.metadata.get("vtrack.rig", {}).get("config_toml")
-    if not cfg or "wheel1/position" not in rec.instruments:
+    if "wheel1/position" not in rec.instruments:
         return xa, xb, t, "no positions: full window used"
-    if spans_of is None:
-        return xa, xb, t, "no ring layout given: full window used"
-    spans = np.asarray(spans_of(cfg))
+    spans = ring_spans(rec, spans_of)
+    if spans is None:
+        return xa, xb, t, "the recording does not state the ring's spans: full window used"
     sl = int(inst.split("/")[1][1:])
     arc = float(np.sum(spans[: sl - 1]))
     wins = []

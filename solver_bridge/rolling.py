@@ -161,11 +161,14 @@ class RollingRun:
 
     def __init__(self, inputs: RollingInputs, use_cache: bool = True, energy: bool = False,
                  duration_s: float = 0.0, track: ModalTrack | None = None,
-                 aoa_variation: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None) -> None:
+                 aoa_variation: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None,
+                 rail_profile_change: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None) -> None:
         """``track``: a reduced track to use instead of the configuration's own (a
         re-analysed one, :mod:`solver_bridge.reanalysis`); ``aoa_variation``: extra
         angle of attack (rad) as a function of the arc on the ring (m), for a ring that
-        is not a circle - the static start uses the nominal angle."""
+        is not a circle - the static start uses the nominal angle; ``rail_profile_change``:
+        height (m, positive up) added to the rail's profile as a function of the arc (m),
+        for local geometry (a weld, a dip) or an equivalent irregularity."""
         cond, sim = inputs.condition, inputs.simulation
         if cond.speed_m_per_s <= 0.05:
             raise ParameterError("condition.speed_m_per_s", "a rolling simulation needs a speed above 0.05 m/s")
@@ -186,6 +189,7 @@ class RollingRun:
         self.track: ModalTrack = track if track is not None else modal_track(
             model, sim.modal_fmax_hz, sim.rail_share_min, use_cache=use_cache, keep_below_hz=sim.keep_all_below_hz)
         self.aoa_variation = aoa_variation
+        self.rail_profile_change = rail_profile_change
         tr = self.track
         self.fs = sim.output_rate_hz
         self.sub = sim.steps_per_sample
@@ -516,6 +520,9 @@ class RollingRun:
             rail = synthetic_profile(C, rough, rough.seed, -3.0)
         # joint dips at the joints' arcs
         rail = add_joint_dips(rail, np.asarray(self.model.mesh.joint_arc_m), rough.joint_dip_m, rough.joint_dip_length_m)
+        if self.rail_profile_change is not None:
+            x = np.arange(rail.height_m.size) * rail.dx_m
+            rail = Profile(rail.height_m + self.rail_profile_change(np.mod(x, C)), rail.dx_m)
         a = self.patch.a_m if rough.contact_filter else 0.0
         self.rail_profile = contact_filtered(rail, a)
         self.wheel_profiles = [

@@ -374,7 +374,7 @@ def test_the_readme_snippets_run_as_written(rec, tmp_path):
 
 
 def test_what_the_readme_and_the_report_cite_is_in_the_repository():
-    from twin.gap.effects import LIBRARY
+    from solver_bridge.effects import LIBRARY
 
     readme = (ROOT / "README.md").read_text()
     assert "BRIEF section 5" not in readme and "docs/effects.md" in readme

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from twin.config import load_config
-from twin.gap.effects import LIBRARY, OUTSIDE
+from solver_bridge.effects import LIBRARY, OUTSIDE
 from twin.gap.features import BAND_CENTRES_HZ, N_SECTORS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -329,7 +329,7 @@ def test_the_gap_baseline_is_the_twin_vtrack_run_records(tmp_path, _session_cach
 
 
 def test_effects_the_twin_models_are_no_candidates_against_it():
-    from twin.gap.effects import BASELINES, LIBRARY, candidates
+    from solver_bridge.effects import BASELINES, LIBRARY, candidates
 
     assert BASELINES[0] == "twin"
     twin = candidates("twin")
@@ -345,11 +345,19 @@ def test_gap_runs_its_twin_runs_on_a_dask_local_cluster(tmp_path):
 
     cfg = load_config(None)
     good = _measured(cfg, tmp_path, {}, duration=1.5, baseline="twin")
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+    from dask.distributed import Client
+
+    # a scheduler and two worker processes, over TCP
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      protocol="tcp") as cl:
+        assert cl.scheduler_address.startswith("tcp://")
         r = subprocess.run([*VTRACK, "gap", str(good), "--effects", "roughness_level", "--seeds", "2", "--out",
                             str(tmp_path / "d"), "--json", "--scheduler", cl.scheduler_address],
                            capture_output=True, text=True, cwd=ROOT, timeout=900)
+        with Client(cl) as c:  # which workers ran a twin run: they imported the twin's run module
+            loaded = c.run(lambda: "twin.gap.twin_run" in __import__("sys").modules)
     assert r.returncode == 0, r.stderr[-2000:]
+    assert len(loaded) == 2 and any(loaded.values()), loaded
     s = json.loads(r.stdout)
     assert s["selected"] == [] and s["twin_runs"] >= 4  # the baseline seed and the effect's knots ran on Dask
     r = subprocess.run([*VTRACK, "gap", str(good), "--out", str(tmp_path / "e"), "--scheduler", "tcp://127.0.0.1:9"],

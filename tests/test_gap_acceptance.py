@@ -90,7 +90,7 @@ def test_the_bench_holds_combinations_outside_kinds_and_twin_recordings():
 
     from twin.config import load_config
     from twin.gap.blind import OUTSIDE_CASES, draw_cases
-    from twin.gap.effects import candidates
+    from solver_bridge.effects import candidates
 
     cases = draw_cases(60, 11, load_config(None))
     kinds = collections.Counter(c["kind"] for c in cases)

@@ -144,6 +144,30 @@ def test_alignment_by_wheel_position(sims):
     assert shift == pytest.approx(0.5, abs=2 / 25600)
 
 
+def _without_rig_layout(src, dst):
+    """A copy of a recording whose vtrack.rig record is gone (a file from another DAQ)."""
+    from recordings.mcap_file import RecordingWriter
+
+    with Recording(src) as rec, RecordingWriter(dst, {k: v for k, v in rec.metadata.items() if k != "vtrack.rig"}) as w:
+        for topic, lt, data in rec.messages():
+            i = rec.instruments[topic]
+            w.write(topic, data, lt, {"channels": ",".join(i.channels), "units": ",".join(i.units),
+                                      "rate_hz": repr(i.rate_hz)})
+
+
+def test_alignment_reads_the_ring_from_the_recording_and_never_guesses_it(sims, tmp_path):
+    # the lap length comes from the recording's own ring_spans_m: no configuration code passed in
+    with Recording(sims / "a.mcap") as a, Recording(sims / "late.mcap") as b:
+        assert "ring_spans_m" in a.metadata["vtrack.rig"]
+        shift, how = alignment(a, b)
+    assert how == "wheel position" and shift == pytest.approx(0.5, abs=2 / 25600)
+    # a file that does not state its ring is aligned by time, and says why (was: a 4 pi m lap)
+    _without_rig_layout(sims / "late.mcap", tmp_path / "bare.mcap")
+    with Recording(sims / "a.mcap") as a, Recording(tmp_path / "bare.mcap") as b:
+        shift, how = alignment(a, b, spans_from_toml)
+    assert shift == 0.0 and how == "time (a recording does not state the ring's spans)"
+
+
 @pytest.mark.parametrize("ext", ["blf", "asc"])
 def test_can_log_round_trip_within_half_a_bit(sims, tmp_path, ext):
     log = tmp_path / f"x.{ext}"

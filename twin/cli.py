@@ -695,7 +695,7 @@ def cmd_can(args: argparse.Namespace) -> int:
 
 
 def _effect_names(spec: str | None, baseline: str) -> list[str]:
-    from twin.gap.effects import BASELINE_PUBLISHED, LIBRARY, candidates
+    from solver_bridge.effects import BASELINE_PUBLISHED, LIBRARY, candidates
 
     if spec is None or spec == "all":
         return candidates(baseline)
@@ -732,7 +732,7 @@ def cmd_gap(args: argparse.Namespace) -> int:
         try:
             from dask.distributed import Client
         except ImportError:
-            raise BadInput("--scheduler needs Dask: pip install 'dask[distributed]'") from None
+            raise BadInput("--scheduler needs Dask: pip install -e '.[dist]'") from None
         try:
             executor = Client(args.scheduler, timeout=10)
         except (OSError, TimeoutError, ValueError) as exc:
@@ -804,7 +804,7 @@ def cmd_gap_bench(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-BASELINE_CHOICES = ("twin", "published-model")  # twin.gap.effects.BASELINES (not imported: the CLI starts fast)
+BASELINE_CHOICES = ("twin", "published-model")  # solver_bridge.effects.BASELINES (not imported: the CLI starts fast)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -27,7 +27,7 @@ from recordings.mcap_file import RecordingWriter, channel_metadata, run_metadata
 from solver_bridge.rolling import BLOCK_SAMPLES
 from solver_bridge.state_wire import unpack
 from twin.bus import DEFAULT_ENDPOINT, control_key, instrument_key, open_session, state_key
-from twin.config import RigConfig, dump_config
+from twin.config import RigConfig, dump_config, rig_metadata
 from twin.rig_stream import RigStream
 
 
@@ -109,7 +109,7 @@ def run_live(cfg: RigConfig, opt: RunOptions) -> dict[str, Any]:
             meta = {
                 "vtrack.run": run_metadata(run, opt.rig, "simulated", start_ns, duration_s=str(opt.duration_s),
                                            effects=json.dumps(cfg.effects), condition=json.dumps(cfg.condition.__dict__)),
-                "vtrack.rig": {"config_toml": dump_config(cfg)},
+                "vtrack.rig": rig_metadata(cfg),
                 "vtrack.sensors": {s.name: json.dumps({"type": s.type, "location": s.location, "axis": s.axis,
                                                        "unit": s.unit, **s.calibration.__dict__})
                                    for s in ins.set.sensors},

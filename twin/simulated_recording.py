@@ -11,7 +11,7 @@ from recordings.block_schema import encode
 from recordings.mcap_file import RecordingWriter, channel_metadata, run_metadata
 from solver_bridge.rolling import BLOCK_SAMPLES
 from solver_bridge.state_wire import block_arrays
-from twin.config import RigConfig, dump_config
+from twin.config import RigConfig, rig_metadata
 
 
 def record_simulation(cfg: RigConfig, duration_s: float, out: str | Path, run: str = "sim",
@@ -28,7 +28,7 @@ def record_simulation(cfg: RigConfig, duration_s: float, out: str | Path, run: s
     meta = {
         "vtrack.run": run_metadata(run, cfg.rig_name, "simulated", 0, duration_s=str(duration_s),
                                    effects=json.dumps(effects if effects is not None else cfg.effects), condition=json.dumps(cfg.condition.__dict__)),
-        "vtrack.rig": {"config_toml": dump_config(cfg)},
+        "vtrack.rig": rig_metadata(cfg),
     }
     counts: dict[str, int] = {}
     out = Path(out)

@@ -20,7 +20,7 @@ Example ``rig.toml``::
     [condition]
     preload_n = 4500.0
 
-    [effects.sleeper_bolts]      # an unmodelled effect switched on (twin.gap.effects)
+    [effects.sleeper_bolts]      # an unmodelled effect switched on (solver_bridge.effects)
     stiffening = 2.0
 """
 
@@ -67,7 +67,7 @@ class RigConfig:
     simulation: Simulation = field(default_factory=Simulation)
     daq: DAQSettings = field(default_factory=DAQSettings)
     dynamometer: DynamometerParameters = field(default_factory=DynamometerParameters)
-    # unmodelled effects switched on: name -> parameters (twin.gap.effects.LIBRARY): the
+    # unmodelled effects switched on: name -> parameters (solver_bridge.effects.LIBRARY): the
     # physics ones change the solver's run, the sensor-side ones the signals before the DAQ;
     # effects this twin already models are refused (``wheel`` is the one source of the
     # assembly's masses)
@@ -170,7 +170,7 @@ def spans_from_toml(text: str) -> list[float]:
 
 def check_effects(effects: object, source: str = "<config>") -> dict[str, dict[str, float]]:
     """``[effects.NAME]`` tables: library effects with their parameters in range."""
-    from twin.gap.effects import LIBRARY
+    from solver_bridge.effects import LIBRARY
 
     if not isinstance(effects, dict):
         raise ConfigError(f"{source}: effects: expected tables [effects.NAME]")
@@ -193,3 +193,12 @@ def check_effects(effects: object, source: str = "<config>") -> dict[str, dict[s
 def dump_config(cfg: RigConfig) -> str:
     """The full configuration as TOML (every field, SI units in the field names)."""
     return tomli_w.dumps(to_mapping(cfg))
+
+
+def rig_metadata(cfg: RigConfig) -> dict[str, str]:
+    """A recording's ``vtrack.rig`` record: the full configuration, and the ring's
+    sleeper spans (JSON list, m, ring order) so that a reader needs no configuration
+    code to know the lap length and where the sensor sleeper is."""
+    import json
+
+    return {"config_toml": dump_config(cfg), "ring_spans_m": json.dumps([float(x) for x in cfg.track.layout.spans_m()])}

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from twin.config import RigConfig
-from twin.gap.effects import BASELINE_TWIN, LIBRARY, OUTSIDE, candidates, effect
+from solver_bridge.effects import BASELINE_TWIN, LIBRARY, OUTSIDE, candidates, effect
 
 NONE = "none"
 OUTSIDE_KIND = "outside"
@@ -166,8 +166,9 @@ def make_measured(cfg: RigConfig, case: dict[str, Any], duration_s: float, path:
 
     from recordings.block_schema import encode
     from recordings.mcap_file import RecordingWriter, channel_metadata, run_metadata
-    from twin.gap.effects import apply_effects
-    from twin.gap.twin_run import instrument_blocks, run_physics
+    from solver_bridge.effects import apply_effects
+    from solver_bridge.effect_run import run_physics
+    from twin.gap.twin_run import instrument_blocks
 
     effects = dict(case.get("effects") or ({case["effect"]: case["params"]} if case.get("effect") else {}))
     out = case.get("outside") or None
@@ -193,7 +194,7 @@ def make_measured(cfg: RigConfig, case: dict[str, Any], duration_s: float, path:
         raw.unlink()
     else:
         ch = apply_effects(data_cfg.rolling_inputs(), effects)
-        blocks = instrument_blocks(data_cfg, ch, run_physics(data_cfg, ch, duration_s), case["noise_seed"], baseline)
+        blocks = instrument_blocks(data_cfg, ch, run_physics(ch, duration_s), case["noise_seed"], baseline)
     if post is not None:
         post(blocks, out["params"], np.random.default_rng(case["noise_seed"]))
     with RecordingWriter(path, meta) as w:

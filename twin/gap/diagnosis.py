@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from twin.config import RigConfig
-from twin.gap.effects import BASELINE_PUBLISHED, BASELINE_TWIN, LIBRARY, Effect, candidates, check_baseline, effect
+from solver_bridge.effects import BASELINE_PUBLISHED, BASELINE_TWIN, LIBRARY, Effect, candidates, check_baseline, effect
 from recordings.compare import nominal_centre_hz
 from twin.gap.features import BAND_CENTRES_HZ, N_SECTORS, SLEEPER_BANDS_HZ, SegmentFeatures, segment_features
 
@@ -220,12 +220,6 @@ def _knots(e: Effect) -> list[float]:
     return [p.lo + f * (p.hi - p.lo) for f in KNOTS]
 
 
-def _off_value(e: Effect) -> float | None:
-    """The parameter value at which a physics effect does nothing (its response is 0 there)."""
-    return {"sleeper_bolts": 0.0, "frequency_dependent_damping": 0.0, "wheel_damping": 0.002,
-            "guiding_block_mass": 0.0, "railpad_frequency_dependence": 0.0, "roughness_level": 0.0}.get(e.name)
-
-
 def _interp_delta(x_knots: list[float], d_knots: list[NDArray[np.float64]], x: NDArray[np.float64]) -> NDArray[np.float64]:
     xk = np.asarray(x_knots)
     order = np.argsort(xk)
@@ -286,7 +280,7 @@ class Diagnosis:
     characteristic: list[dict[str, Any]] = field(default_factory=list)
     held_ok: NDArray[np.bool_] | None = field(repr=False, default=None)  # flat: the held-out half saw the cell
     findings: list[Any] = field(default_factory=list)  # twin.gap.checks.Finding: the checks before any fit
-    baseline: str = BASELINE_TWIN  # the twin the gap is measured against (twin.gap.effects.BASELINES)
+    baseline: str = BASELINE_TWIN  # the twin the gap is measured against (solver_bridge.effects.BASELINES)
     rejected: list[Candidate] = field(default_factory=list)  # selected by score, then refused by the rule
     statement: str = ""  # the diagnosis in one sentence (explained / partly explained / unexplained)
 
@@ -448,8 +442,9 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
     (default: every candidate of the baseline). ``baseline``: "twin" (the configured
     twin, as ``vtrack run`` streams it; the default) or "published-model" (see
     :func:`twin.gap.twin_run.instrument_blocks`); a session brings its own."""
-    from twin.gap.twin_run import instrument_record, run_physics
-    from twin.gap.effects import apply_effects
+    from solver_bridge.effect_run import run_physics
+    from twin.gap.twin_run import instrument_record
+    from solver_bridge.effects import apply_effects
 
     t_all = time.perf_counter()
     say = progress or (lambda _m: None)
@@ -501,7 +496,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
                 pts = [{e.parameters[0].name: v} for v in _knots(e)]
             phys_keys[n] = [(p, runs.submit({n: p}, Ds, 0)) for p in pts]
         if D not in sess.base:
-            phys0 = run_physics(cfg, ch0, D)
+            phys0 = run_physics(ch0, D)
             rec0 = instrument_record(cfg, ch0, phys0, 1000, baseline=view)
             sess.base[D] = (phys0, features_of(rec0, cfg), rec0)
         phys0, f0_seg, rec0 = sess.base[D]
@@ -578,8 +573,9 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
                 responses[n] = Response(e, grid, np.stack(dl), "linear in the AoA variation's cos/sin parts")
             else:
                 p = e.parameters[0]
-                xk = [_off_value(e)] + _knots(e)
-                dk = [np.zeros_like(deltas[0])] + deltas
+                off = e.off_value(base_in)  # the response is zero there: a fourth knot for free
+                xk = ([off] if off is not None else []) + _knots(e)
+                dk = ([np.zeros_like(deltas[0])] if off is not None else []) + deltas
                 xs = np.linspace(p.lo, p.hi, GRID)
                 responses[n] = Response(e, [{p.name: float(x)} for x in xs], _interp_delta(xk, dk, xs))
         if "missing_clip" in names:
@@ -625,7 +621,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
                 return np.where(okB, (yB - muB - dsum) / sB, 0.0), y_all - (mu + dsum), mu + dsum, None
             eff = {**cfg.effects, **{c.name: c.params for c in sel}}
             chv = apply_effects(base_in, eff)
-            physv = run_physics(cfg, chv, D) if (chv.physics_changed or chv.inputs != base_in) else phys0
+            physv = run_physics(chv, D) if (chv.physics_changed or chv.inputs != base_in) else phys0
             recv = instrument_record(cfg, chv, physv, 1000, baseline=view)
             fv = features_of(recv, cfg)
             tw = mu + (layout.flat(fv.combine()) - base0)
@@ -735,13 +731,16 @@ def _characteristic(cfg: RigConfig, measured: Record, twin: Record, after: Recor
     measured record, and the same after the selected effects."""
     from twin.gap.features import band_levels_in, characteristic_bands
 
-    try:
-        p2_hz = _p2_hz(cfg)
-    except Exception:  # noqa: BLE001 (a report extra must not fail the diagnosis)
-        return []
     lay = cfg.track.layout
     span = float(np.mean(lay.spans_m()))
-    bands = characteristic_bands(cfg.wheel, cfg.condition.speed_m_per_s, span, p2_hz)
+    note = ""
+    try:
+        p2_hz = _p2_hz(cfg)
+    except Exception as exc:  # noqa: BLE001 (a report extra must not fail the diagnosis: the row says why)
+        p2_hz, note = float("nan"), f"P2 not computed: {type(exc).__name__}: {exc}"
+    bands = characteristic_bands(cfg.wheel, cfg.condition.speed_m_per_s, span, p2_hz if p2_hz == p2_hz else 1.0)
+    if note:
+        bands = bands[1:]
     m = band_levels_in(measured, bands)
     t = band_levels_in(twin, bands)
     a = band_levels_in(after, bands) if after is not None else None
@@ -758,12 +757,15 @@ def _characteristic(cfg: RigConfig, measured: Record, twin: Record, after: Recor
                 e["gap_after_db"] = round(float(m[c][:, j].mean() - a[c][:, j].mean()), 2)
             row["channels"][c] = e
         out.append(row)
+    if note:
+        out.insert(0, {"band": "P2", "f_lo_hz": None, "f_hi_hz": None, "channels": {}, "error": note})
     return out
 
 
 def _p2_hz(cfg: RigConfig) -> float:
     """The model's P2 resonance (unsprung mass on contact and track stiffness), cached."""
-    key = ("p2", repr(cfg.wheel), repr(cfg.condition), repr(cfg.track))
+    # everything the rolling run's P2 depends on: the effects too (a heavier guiding block lowers it)
+    key = ("p2", repr(cfg.wheel), repr(cfg.condition), repr(cfg.track), repr(cfg.contact), repr(sorted(cfg.effects.items())))
     if key not in _P2:
         from twin.gap.twin_run import rolling_run
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from recordings.compare import band_label
 from twin.gap.diagnosis import ACCEPT_RULE, Z_SIGNIFICANT, Diagnosis
-from twin.gap.effects import LIBRARY
+from solver_bridge.effects import LIBRARY
 from twin.gap.features import BAND_CENTRES_HZ, N_SECTORS, SLEEPER_BANDS_HZ
 
 
@@ -163,6 +163,9 @@ def write_report(d: Diagnosis, out: Path, measured: str, config: str, effects: l
              or (c.startswith("track/") and c.endswith(("/Y", "/Z")))]
     crow = []
     for b in d.characteristic:
+        if "error" in b:
+            crow.append(f"<tr><td>{html.escape(b['band'])}</td><td colspan='{len(keych)}'>{html.escape(b['error'])}</td></tr>")
+            continue
         cells = []
         for c in keych:
             e = b["channels"].get(c)

@@ -1,105 +1,27 @@
-"""One twin run with a set of effects switched on: the rolling simulation (re-analysed
-track, changed wheel or roughness, AoA round the ring), the sensor-side effects on the
+"""One twin run with a set of effects switched on: the rolling simulation with the
+effects' physics (:mod:`solver_bridge.effect_run`), the sensor-side effects on the
 physical signals, then the rig's instruments and DAQ chain - the same messages a
 recording of the rig would hold, as a :class:`~twin.gap.record.Record`.
-
-The reduced track of a configuration is loaded once per process and kept: a sweep of
-effects re-analyses it (about 2 s) instead of re-building it (about 100 s).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy import signal
 
+from solver_bridge.effect_run import PhysicalRun, prepared_run, run_physics
+from solver_bridge.effects import BASELINE_PUBLISHED, BASELINE_TWIN, LIBRARY, TwinChange, apply_effects, check_baseline
+from solver_bridge.rolling import RollingRun
 from twin.config import RigConfig
-from twin.gap.effects import BASELINE_PUBLISHED, BASELINE_TWIN, LIBRARY, TwinChange, apply_effects, check_baseline
 from twin.gap.record import Record, record_from_blocks
 
-_BASE: dict[str, Any] = {}
-
-
-def base_track(cfg: RigConfig):  # noqa: ANN201
-    """(model, reduced track) of the configuration's own track, cached in the process."""
-    from solver_bridge.track_modal import basis_path, modal_track
-    from solver_bridge.track_model import assemble
-
-    sim = cfg.simulation
-    key = str(basis_path(cfg.track, sim.modal_fmax_hz, sim.rail_share_min, sim.keep_all_below_hz))
-    if key not in _BASE:
-        model = assemble(cfg.track)
-        _BASE.clear()  # one configuration at a time: a basis is ~100 MB
-        _BASE[key] = (model, modal_track(model, sim.modal_fmax_hz, sim.rail_share_min,
-                                         keep_below_hz=sim.keep_all_below_hz))
-    return _BASE[key]
-
-
-def changed_track(cfg: RigConfig, ch: TwinChange):  # noqa: ANN201
-    """The reduced track with the change's track effects (None: the baseline's own)."""
-    from solver_bridge.reanalysis import modal_part, reanalyse
-    from solver_bridge.track_model import assemble
-
-    model, tr = base_track(cfg)
-    if not (ch.track_increments or ch.unclipped or ch.zeta_scale):
-        return None
-    dk = np.zeros((tr.n_modes, tr.n_modes))
-    dc = np.zeros_like(dk)
-    for inc in ch.track_increments:
-        a, b = inc(tr, model)
-        dk += a
-        dc += b
-    if ch.unclipped:
-        keep = tuple(s for s in cfg.track.layout.clipped_sleepers if s not in ch.unclipped)
-        m2 = assemble(cfg.track.with_clips(keep))
-        parts = ("fastening_clipped", "fastening_unclipped")
-        dk += modal_part(tr, sum(m2.K[p] for p in parts) - sum(model.K[p] for p in parts))
-        dc += modal_part(tr, sum(m2.C[p] for p in parts) - sum(model.C[p] for p in parts))
-    out = reanalyse(tr, dk, dc) if (ch.track_increments or ch.unclipped) else tr
-    if ch.zeta_scale is not None:
-        out = dataclasses.replace(out, zeta=out.zeta * ch.zeta_scale(out.omega), damping_matrix=None)
-    return out
-
-
-@dataclass
-class PhysicalRun:
-    """The solver's arrays of a whole run (simulation rate), before any sensor."""
-
-    arrays: dict[str, NDArray[np.float64]]
-    fs_hz: float
-
-
-def prepared_run(cfg: RigConfig, ch: TwinChange, duration_s: float, energy: bool = False):  # noqa: ANN201
-    """A :class:`~solver_bridge.rolling.RollingRun` with the change's physics effects."""
-    from solver_bridge.rolling import RollingRun
-
-    if not ch.physics_changed:
-        return RollingRun(ch.inputs, duration_s=duration_s, energy=energy)
-    _model, tr = base_track(cfg)
-    track = changed_track(cfg, ch)
-    return RollingRun(ch.inputs, duration_s=duration_s, energy=energy, track=track if track is not None else tr,
-                      aoa_variation=ch.aoa_variation)
-
-
-def rolling_run(cfg: RigConfig, duration_s: float, energy: bool = False):  # noqa: ANN201
+def rolling_run(cfg: RigConfig, duration_s: float, energy: bool = False) -> RollingRun:
     """The configuration's rolling run with its ``[effects]`` switched on (the solver
     backend, ``vtrack simulate`` and in-process recordings all start runs here)."""
-    return prepared_run(cfg, apply_effects(cfg.rolling_inputs(), cfg.effects), duration_s, energy)
-
-
-def run_physics(cfg: RigConfig, ch: TwinChange, duration_s: float) -> PhysicalRun:
-    from solver_bridge.state_wire import block_arrays
-
-    rr = prepared_run(cfg, ch, duration_s)
-    parts: dict[str, list[NDArray]] = {}
-    for b in rr.blocks(duration_s):  # the block length every rolling run uses (rolling.BLOCK_SAMPLES)
-        for k, v in block_arrays(b, cfg.track.layout.sensor_sleeper).items():
-            parts.setdefault(k, []).append(v)
-    return PhysicalRun({k: np.concatenate(v) for k, v in parts.items()}, rr.fs)
+    return prepared_run(apply_effects(cfg.rolling_inputs(), cfg.effects), duration_s, energy)
 
 
 def _isolator(x: NDArray[np.float64], fs: float, f0: float, zeta: float) -> NDArray[np.float64]:
@@ -176,6 +98,6 @@ def twin_record(cfg: RigConfig, effects: dict[str, dict[str, float]], duration_s
     inputs = cfg.rolling_inputs()
     inputs = dataclasses.replace(inputs, roughness=dataclasses.replace(inputs.roughness, seed=seed))
     ch = apply_effects(inputs, {**cfg.effects, **effects})
-    phys = run_physics(cfg, ch, duration_s)
+    phys = run_physics(ch, duration_s)
     rec = instrument_record(cfg, ch, phys, noise_seed if noise_seed is not None else 1000 + seed, baseline=baseline)
     return rec, (phys if keep_physics else None)

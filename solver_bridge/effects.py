@@ -23,7 +23,7 @@ centre (the box rigid with the axle), as in the study's FE model; there the two
 sensor-side effects are candidates again. Both views share the physics: linear viscous
 damping, a circular ring, every clip in place, the configured roughness.
 :func:`apply_effects` turns a set of switched-on effects into a :class:`TwinChange`,
-which :mod:`twin.gap.twin_run` executes.
+which :mod:`solver_bridge.effect_run` runs (and :mod:`twin.gap.twin_run` instruments).
 
 Effects outside the library (``OUTSIDE``) exist only to test the diagnosis: data made
 with them must come out "unexplained", not attributed to a library effect.
@@ -51,6 +51,7 @@ class Parameter:
     hi: float
     doc: str = ""
     discrete: bool = False  # a sleeper number: fitted by search, not by interpolation
+    off: float | None = None  # the value at which the effect does nothing (None: no such value)
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,14 @@ class Effect:
     # why the configured twin already has this physics ("" where it does not): such an
     # effect is a candidate only against the published-model view
     modelled_by_twin: str = ""
+
+    def off_value(self, inputs: RollingInputs) -> float | None:
+        """The (first) parameter's value at which this effect leaves the twin of
+        ``inputs`` as it is: its response is zero there (None where no value does)."""
+        if self.name == "wheel_damping":  # "off" is the configured wheel's own damping
+            z = {m.damping_ratio for m in inputs.wheel.flexible_modes}
+            return z.pop() if len(z) == 1 else None
+        return self.parameters[0].off
 
     def check(self, theta: Mapping[str, float]) -> dict[str, float]:
         """The parameters, each inside its prior range (one-line error otherwise)."""
@@ -95,10 +104,12 @@ class TwinChange:
     zeta_scale: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None  # f(omega rad/s) -> factor
     aoa_variation: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None  # arc m -> extra AoA rad
     unclipped: tuple[int, ...] = ()  # sleepers (1-based) whose clip is missing
+    rail_profile_change: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None  # arc m -> height m
 
     @property
     def physics_changed(self) -> bool:
-        return bool(self.track_increments or self.zeta_scale or self.aoa_variation or self.unclipped)
+        return bool(self.track_increments or self.zeta_scale or self.aoa_variation or self.unclipped
+                    or self.rail_profile_change)
 
 
 # --- the library ------------------------------------------------------------------------
@@ -123,12 +134,12 @@ LIBRARY: dict[str, Effect] = {e.name: e for e in (
            "the twin's axle box is a body of the wheel-assembly model on the axle's spring (wheel.axle_box_mass_kg, "
            "wheel.axle_bending_hz)"),
     Effect("sleeper_bolts", 3, "physics",
-           (Parameter("stiffening", "1", 0.5, 4.0, "relative increase of the sleeper-to-plywood stiffness and damping"),),
+           (Parameter("stiffening", "1", 0.5, 4.0, "relative increase of the sleeper-to-plywood stiffness and damping", off=0.0),),
            "The bolts that hold the sleepers on the plywood act in parallel with the rubber pads: the pad layer "
            "is stiffer and damps more (modal reanalysis of the pads).",
            "Fz and rail Z at 300-700 Hz (full-track resonance up, level down)"),
     Effect("frequency_dependent_damping", 4, "physics",
-           (Parameter("exponent", "1", 0.2, 1.0, "modal damping x (f / 1 kHz)^-exponent"),),
+           (Parameter("exponent", "1", 0.2, 1.0, "modal damping x (f / 1 kHz)^-exponent", off=0.0),),
            "Damping falls with frequency instead of staying linear-viscous: more damping below 1 kHz, less above "
            "(every track mode's damping ratio scaled).",
            "resonance peaks of all channels: lower below 1 kHz, sharper above"),
@@ -148,17 +159,18 @@ LIBRARY: dict[str, Effect] = {e.name: e for e in (
            "A fastening clip is missing: that rail seat has the unclipped stiffness (modal reanalysis).",
            "Fz near 1.6-6 kHz while the wheels pass that sleeper (local on the ring)"),
     Effect("guiding_block_mass", 8, "physics",
-           (Parameter("extra_mass_kg", "kg", 3.0, 15.0, "guiding-block mass beyond the twin's (wheel.guiding_block_mass_kg)"),),
+           (Parameter("extra_mass_kg", "kg", 3.0, 15.0, "guiding-block mass beyond the twin's (wheel.guiding_block_mass_kg)",
+                      off=0.0),),
            "The guiding block is heavier than the twin's (the block moves with the axle box below the suspension): "
            "more unsprung mass, lower P2.",
            "Fz (and ABA) around the P2 resonance, 100-400 Hz"),
     Effect("railpad_frequency_dependence", 9, "physics",
-           (Parameter("exponent", "1", 0.03, 0.15, "fastening stiffness x (f / 100 Hz)^exponent, damping / same"),),
+           (Parameter("exponent", "1", 0.03, 0.15, "fastening stiffness x (f / 100 Hz)^exponent, damping / same", off=0.0),),
            "The railpads stiffen with frequency (and damp less): each fastening is evaluated at each mode's own "
            "frequency in the modal reanalysis.",
            "Fz, rail Z at the rail-on-fastening resonance and above, 2-7 kHz (peaks up in frequency)"),
     Effect("roughness_level", 12, "physics",
-           (Parameter("extra_db", "dB", 2.0, 10.0, "roughness level above the modelled one"),),
+           (Parameter("extra_db", "dB", 2.0, 10.0, "roughness level above the modelled one", off=0.0),),
            "The combined wheel/rail roughness is higher than modelled: more high-frequency force content.",
            "all channels, broad band where roughness drives the response (above ~300 Hz)"),
 )}
