@@ -103,8 +103,8 @@ def main() -> None:
             f"false attribution on none/outside cases **{f(s['false_attribution_rate'])}** (target <= 5 %; by kind "
             f"{s['false_attribution_by_kind']}), median held-out gap shrinkage when right "
             f"**{f(s['median_heldout_shrinkage_when_right'])}** (target >= 70 %), median parameter error "
-            f"{f(s['median_param_error_of_range'])} of the prior range, missing-clip sleeper errors "
-            f"{s['missing_clip_sleeper_error']}.",
+            f"{f(s['median_param_error_of_range'])} of the prior range, site errors of the local effects (sleepers) "
+            f"{s['local_site_error_sleepers']}.",
             "",
             confusion_table(s),
             "",

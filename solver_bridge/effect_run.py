@@ -10,6 +10,7 @@ effects re-analyses it (about 2 s) instead of re-building it (about 100 s).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -72,14 +73,59 @@ class PhysicalRun:
     fs_hz: float
 
 
+def rail_static_flexibility(tr) -> NDArray[np.float64]:  # noqa: ANN001
+    """Vertical static flexibility (m/N) at every rail node (the reduced track's rows),
+    from the kept modes and the residual flexibility of those above them."""
+    from solver_bridge.track_modal import RESIDUAL_BAND, head_node_order
+
+    phi = tr.rail_shapes[:, 2, :]  # (rail node, mode), vertical
+    flex = np.einsum("nm,m->n", phi**2, 1.0 / tr.omega**2)
+    if tr.residual is not None:
+        flex[head_node_order(tr.rail_arc_m, tr.residual.shape[0])] += tr.residual[:, RESIDUAL_BAND, 2, 2]
+    return flex
+
+
+def rail_flexibility_at(tr, arcs_m: NDArray[np.float64]) -> NDArray[np.float64]:  # noqa: ANN001
+    """The vertical static flexibility (m/N) at the rail node nearest each arc (m)."""
+    flex = rail_static_flexibility(tr)
+    d = np.abs(np.mod(tr.rail_arc_m[None, :] - np.asarray(arcs_m)[:, None] + 0.5 * tr.circumference_m,
+                      tr.circumference_m) - 0.5 * tr.circumference_m)
+    return flex[np.argmin(d, axis=1)]
+
+
+def support_variation_profile(ch: TwinChange, tr) -> Callable[[NDArray[np.float64]], NDArray[np.float64]]:  # noqa: ANN001
+    """Chaar & Berg's sleeper-passing support variation as the rail-top irregularity it
+    is equivalent to: the wheel under the preload P deflects P w_s at a sleeper, and
+    P w_s / ratio between, raised-cosine in the span; the extra deflection is a dip of
+    P w_s (1/ratio - 1) (1 - cos 2 pi xi) / 2 (xi: position in the span, 0 at a sleeper)."""
+    lay = ch.inputs.track.layout
+    spans = np.asarray(lay.spans_m(), float)
+    starts = np.concatenate([[0.0], np.cumsum(spans)[:-1]])
+    circ = float(spans.sum())
+    w_s = float(np.mean(rail_flexibility_at(tr, starts)))
+    amp = ch.inputs.condition.preload_n * w_s * (1.0 / float(ch.support_between_ratio) - 1.0)
+    prev = ch.rail_profile_change
+
+    def profile(arc):  # noqa: ANN001, ANN202
+        a = np.mod(arc, circ)
+        j = np.clip(np.searchsorted(starts, a, side="right") - 1, 0, spans.size - 1)
+        xi = (a - starts[j]) / spans[j]
+        return -amp * 0.5 * (1.0 - np.cos(2 * np.pi * xi)) + (0.0 if prev is None else prev(arc))
+
+    return profile
+
+
 def prepared_run(ch: TwinChange, duration_s: float, energy: bool = False) -> RollingRun:
     """A :class:`~solver_bridge.rolling.RollingRun` with the change's physics effects."""
     if not ch.physics_changed:
         return RollingRun(ch.inputs, duration_s=duration_s, energy=energy)
     _model, tr = base_track(ch.inputs)
     track = changed_track(ch)
+    profile = ch.rail_profile_change
+    if ch.support_between_ratio is not None:
+        profile = support_variation_profile(ch, track if track is not None else tr)
     return RollingRun(ch.inputs, duration_s=duration_s, energy=energy, track=track if track is not None else tr,
-                      aoa_variation=ch.aoa_variation, rail_profile_change=ch.rail_profile_change)
+                      aoa_variation=ch.aoa_variation, rail_profile_change=profile)
 
 
 def run_physics(ch: TwinChange, duration_s: float) -> PhysicalRun:

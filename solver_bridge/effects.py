@@ -41,6 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from solver_bridge.rolling import RollingInputs
+from solver_bridge.track_parameters import Layout as TrackLayout
 
 
 @dataclass(frozen=True)
@@ -52,6 +53,7 @@ class Parameter:
     doc: str = ""
     discrete: bool = False  # a sleeper number: fitted by search, not by interpolation
     off: float | None = None  # the value at which the effect does nothing (None: no such value)
+    sites: Literal["", "clipped", "sleepers"] = ""  # a discrete sleeper's choices: clipped ones, or any
 
 
 @dataclass(frozen=True)
@@ -65,6 +67,18 @@ class Effect:
     # why the configured twin already has this physics ("" where it does not): such an
     # effect is a candidate only against the published-model view
     modelled_by_twin: str = ""
+
+    @property
+    def local(self) -> bool:
+        """Acts at one place on the ring (a sleeper parameter): located by the local gap."""
+        return bool(self.parameters) and self.parameters[0].discrete
+
+    def site_choices(self, layout: TrackLayout) -> tuple[int, ...]:
+        """The sleepers (1-based) a local effect can sit at on this ring."""
+        p = self.parameters[0]
+        if p.sites == "clipped":
+            return tuple(layout.clipped_sleepers)
+        return tuple(range(1, layout.n_sleepers + 1))
 
     def off_value(self, inputs: RollingInputs) -> float | None:
         """The (first) parameter's value at which this effect leaves the twin of
@@ -84,6 +98,8 @@ class Effect:
             if not math.isfinite(v) or not p.lo <= v <= p.hi:
                 raise ValueError(f"effect {self.name}: {p.name} = {v:g} {p.unit} outside its range "
                                  f"[{p.lo:g}, {p.hi:g}]")
+            if p.discrete and v != round(v):
+                raise ValueError(f"effect {self.name}: {p.name} = {v:g} is not a sleeper number")
             out[p.name] = v
         extra = set(theta) - {p.name for p in self.parameters}
         if extra:
@@ -105,11 +121,14 @@ class TwinChange:
     aoa_variation: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None  # arc m -> extra AoA rad
     unclipped: tuple[int, ...] = ()  # sleepers (1-based) whose clip is missing
     rail_profile_change: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None  # arc m -> height m
+    # Chaar & Berg's support variation: the support between sleepers as a share of that at one
+    # (entered by effect_run as the equivalent irregularity, which needs the track's static flexibility)
+    support_between_ratio: float | None = None
 
     @property
     def physics_changed(self) -> bool:
         return bool(self.track_increments or self.zeta_scale or self.aoa_variation or self.unclipped
-                    or self.rail_profile_change)
+                    or self.rail_profile_change or self.support_between_ratio is not None)
 
 
 # --- the library ------------------------------------------------------------------------
@@ -155,7 +174,8 @@ LIBRARY: dict[str, Effect] = {e.name: e for e in (
            "steel's 0.2 %.",
            "dynamometer Y/Z at the wheel modes 2.3, 4.1-4.7, 8.1 kHz (peaks lower)"),
     Effect("missing_clip", 7, "physics",
-           (Parameter("sleeper", "1", 1.0, 100.0, "the clipped sleeper whose clip is missing", discrete=True),),
+           (Parameter("sleeper", "1", 1.0, 100.0, "the clipped sleeper whose clip is missing", discrete=True,
+                      sites="clipped"),),
            "A fastening clip is missing: that rail seat has the unclipped stiffness (modal reanalysis).",
            "Fz near 1.6-6 kHz while the wheels pass that sleeper (local on the ring)"),
     Effect("guiding_block_mass", 8, "physics",
@@ -169,6 +189,45 @@ LIBRARY: dict[str, Effect] = {e.name: e for e in (
            "The railpads stiffen with frequency (and damp less): each fastening is evaluated at each mode's own "
            "frequency in the modal reanalysis.",
            "Fz, rail Z at the rail-on-fastening resonance and above, 2-7 kHz (peaks up in frequency)"),
+    Effect("fastening_footprint", 10, "physics",
+           (Parameter("length_factor", "1", 1.5, 4.0, "the fastening's effective length along the rail over the "
+                      "modelled railpad's (track.fastening.pad_length_m)", off=1.0),),
+           "The fastening acts over an area, not a point: the rail foot is held over the pad and the clamps' "
+           "length, so the seat resists the rail's pitch (and yaw) more than the twin's 30 mm footprint does "
+           "(modal reanalysis of the fastenings with the longer footprint). Point springs put the rail's "
+           "characteristic frequencies up to 27 % off (BRIEF 5.10).",
+           "Fz, rail Z (and Y) at the pinned-pinned and rail-on-fastening resonances, 1.5-7 kHz (peaks up in "
+           "frequency)"),
+    Effect("support_variation", 11, "physics",
+           (Parameter("between_ratio", "1", 0.6, 0.9, "support stiffness between sleepers as a share of that "
+                      "at a sleeper (Chaar & Berg: about 0.7 vertically)", off=1.0),),
+           "The support the wheel sees varies between sleepers more than the twin's discrete supports give: "
+           "Chaar & Berg's raised cosine of the wheel's position in the span, entered as its equivalent "
+           "irregularity - the extra static deflection under the preload, P/k (1/ratio - 1) (1 - cos 2 pi x/L)/2 "
+           "(vertical only: the lateral mean force is too small for its 80 % to matter).",
+           "Fz, rail Z and ABA Z at the sleeper-passing frequency and its harmonics (tens of Hz), and the "
+           "force along the ring at every span"),
+    Effect("wheelset_flexibility", 13, "physics",
+           (Parameter("frequency_hz", "Hz", 400.0, 1600.0, "the wheel rocking on the bending axle, as seen at "
+                      "the tread (lateral)"),),
+           "The wheelset's structure is flexible beyond the twin's wheel-on-axle springs: the wheel rocks on "
+           "the bending axle, which moves the tread laterally (one more wheel mode: 1 kg at the tread, lateral, "
+           "on the hub, damping 2 %); it matters most for the lateral force.",
+           "dynamometer Y and axle-box Y near the mode's frequency (a new peak, 0.4-1.6 kHz)"),
+    Effect("rail_dip", 0, "physics",
+           (Parameter("sleeper", "1", 1.0, 100.0, "the span (after this sleeper) whose mid-span has the dip",
+                      discrete=True, sites="sleepers"),
+            Parameter("depth_um", "um", 10.0, 60.0, "depth of the cosine dip (30 mm long) in the rail top", off=0.0)),
+           "A local defect on the ring: a rail weld or a dip in the rail top at an arc position (mid-span "
+           "after the given sleeper), a cosine dip 30 mm long the wheels roll through once a lap.",
+           "Fz (and rail Z) at 60-600 Hz while the wheels pass that span: the wheel's P2 response to the dip (local on the ring)"),
+    Effect("lost_pad_support", 0, "physics",
+           (Parameter("sleeper", "1", 1.0, 100.0, "the sleeper whose pad no longer carries it", discrete=True,
+                      sites="sleepers"),),
+           "A local defect on the ring: a sleeper that has lost its pad support (a hanging sleeper): its pad "
+           "keeps 5 % of its stiffness and damping (modal reanalysis).",
+           "Fz and rail Z below ~1 kHz (a softer, lower-frequency support) while the wheels pass that sleeper "
+           "(local on the ring)"),
     Effect("roughness_level", 12, "physics",
            (Parameter("extra_db", "dB", 2.0, 10.0, "roughness level above the modelled one", off=0.0),),
            "The combined wheel/rail roughness is higher than modelled: more high-frequency force content.",
@@ -291,6 +350,89 @@ def _railpad(ch: TwinChange, th: dict[str, float]) -> None:
     ch.track_increments.append(inc)
 
 
+def _footprint(ch: TwinChange, th: dict[str, float]) -> None:
+    from solver_bridge.reanalysis import modal_part
+    from solver_bridge.track_model import assemble
+
+    f = th["length_factor"]
+
+    def inc(tr, model):  # noqa: ANN001, ANN202
+        p = model.params
+        m2 = assemble(dataclasses.replace(p, fastening=dataclasses.replace(
+            p.fastening, pad_length_m=f * p.fastening.pad_length_m)))
+        parts = ("fastening_clipped", "fastening_unclipped")
+        return (modal_part(tr, sum(m2.K[q] for q in parts) - sum(model.K[q] for q in parts)),
+                modal_part(tr, sum(m2.C[q] for q in parts) - sum(model.C[q] for q in parts)))
+
+    ch.track_increments.append(inc)
+
+
+def _support_variation(ch: TwinChange, th: dict[str, float]) -> None:
+    ch.support_between_ratio = th["between_ratio"]
+
+
+WHEELSET_MODE_MASS_KG = 1.0  # at the tread: the rocking wheel's roll inertia over the radius squared (estimate)
+WHEELSET_MODE_DAMPING = 0.02
+
+
+def _wheelset(ch: TwinChange, th: dict[str, float]) -> None:
+    from solver_bridge.rolling_parameters import WheelMode
+
+    w = ch.inputs.wheel
+    mode = WheelMode(th["frequency_hz"], WHEELSET_MODE_MASS_KG, WHEELSET_MODE_DAMPING, 0.0, 1.0, 0.0, 1.0)
+    ch.inputs = dataclasses.replace(ch.inputs, wheel=dataclasses.replace(w, flexible_modes=(*w.flexible_modes, mode)))
+
+
+RAIL_DIP_LENGTH_M = 0.03
+
+
+def _site(ch: TwinChange, name: str, th: dict[str, float]) -> int:
+    s = int(round(th["sleeper"]))
+    lay = ch.inputs.track.layout
+    if s not in effect(name).site_choices(lay):
+        raise ValueError(f"effect {name}: sleeper {s} is not on this ring (1-{lay.n_sleepers})")
+    return s
+
+
+def _rail_dip(ch: TwinChange, th: dict[str, float]) -> None:
+    s = _site(ch, "rail_dip", th)
+    lay = ch.inputs.track.layout
+    spans = np.asarray(lay.spans_m(), float)
+    circ = float(spans.sum())
+    centre = float(np.sum(spans[: s - 1]) + 0.5 * spans[s - 1])
+    depth, length = 1e-6 * th["depth_um"], RAIL_DIP_LENGTH_M
+    prev = ch.rail_profile_change
+
+    def dip(arc):  # noqa: ANN001, ANN202
+        d = np.mod(arc - centre + 0.5 * circ, circ) - 0.5 * circ
+        h = np.where(np.abs(d) < 0.5 * length, -0.5 * depth * (1 + np.cos(2 * np.pi * d / length)), 0.0)
+        return h + (0.0 if prev is None else prev(arc))
+
+    ch.rail_profile_change = dip
+
+
+LOST_PAD_RESIDUAL = 0.05  # share of its pad a hanging sleeper still rests on
+
+
+def _lost_pad(ch: TwinChange, th: dict[str, float]) -> None:
+    import scipy.sparse as sp
+
+    from solver_bridge.reanalysis import modal_part
+    from solver_bridge.track_model import node_dofs
+
+    j = _site(ch, "lost_pad_support", th) - 1
+
+    def inc(tr, model):  # noqa: ANN001, ANN202
+        # the pads are grounded node by node: the sleeper's rows and columns are its pad alone
+        mask = np.zeros(model.ndof)
+        mask[np.concatenate([node_dofs(int(n)) for n in model.mesh.sleeper_nodes[j]])] = 1.0
+        P = sp.diags(mask)
+        a = -(1.0 - LOST_PAD_RESIDUAL)
+        return a * modal_part(tr, P @ model.K["pad"] @ P), a * modal_part(tr, P @ model.C["pad"] @ P)
+
+    ch.track_increments.append(inc)
+
+
 def _roughness(ch: TwinChange, th: dict[str, float]) -> None:
     r = ch.inputs.roughness
     ch.inputs = dataclasses.replace(ch.inputs, roughness=dataclasses.replace(
@@ -301,5 +443,7 @@ _APPLY: dict[str, Callable[[TwinChange, dict[str, float]], None]] = {
     "dynamometer_inertia": _dynamometer, "axle_box_isolation": _axle_box, "sleeper_bolts": _sleeper_bolts,
     "frequency_dependent_damping": _damping, "ring_out_of_round": _out_of_round, "wheel_damping": _wheel_damping,
     "missing_clip": _missing_clip, "guiding_block_mass": _guiding_block, "railpad_frequency_dependence": _railpad,
-    "roughness_level": _roughness, "rail_sensor_mount_resonance": _mount,
+    "roughness_level": _roughness, "rail_sensor_mount_resonance": _mount, "fastening_footprint": _footprint,
+    "support_variation": _support_variation, "wheelset_flexibility": _wheelset, "rail_dip": _rail_dip,
+    "lost_pad_support": _lost_pad,
 }

@@ -473,7 +473,9 @@ def test_band_centres_are_labelled_at_their_nominal_values():
     assert [round(f) for f in exact[1:4]] == [126, 158, 200]  # what used to be printed
     assert [nominal_centre_hz(f) for f in exact] == [100, 125, 160, 200, 250, 315, 400, 500, 630, 800, 1000, 1250,
                                                       1600, 2000, 2500, 3150, 4000, 5000, 6300, 8000, 10000]
-    assert [band_label(f) for f in BAND_CENTRES_HZ][8:13] == ["630", "800", "1k", "1.25k", "1.6k"]
+    labels = [band_label(f) for f in BAND_CENTRES_HZ]
+    assert labels[:3] == ["25", "31.5", "40"] and labels[-1] == "10k"
+    assert labels[labels.index("630"):labels.index("630") + 5] == ["630", "800", "1k", "1.25k", "1.6k"]
 
 
 def test_the_gap_reports_sleeper_plot_leaves_out_sleepers_no_wheel_passed():

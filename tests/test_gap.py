@@ -62,7 +62,9 @@ def _bands(lo, hi):
 
 
 def test_library_covers_the_brief_items():
-    assert sorted(e.brief_item for e in LIBRARY.values()) == [1, 2, 3, 4, 5, 6, 7, 8, 9, 12]
+    # BRIEF 5 items 1-13, and two local defects of the ring (item 0: not in the brief's list)
+    assert sorted(e.brief_item for e in LIBRARY.values()) == [0, 0, *range(1, 14)]
+    assert {n for n, e in LIBRARY.items() if e.local} == {"missing_clip", "rail_dip", "lost_pad_support"}
     assert not set(OUTSIDE) & set(LIBRARY)
     for e in LIBRARY.values():
         for p in e.parameters:
@@ -129,7 +131,7 @@ def test_missing_clip_is_local(cfg, base):
     # a clipped sleeper wheel 2 (starting at sleeper 51) passes within the run
     s = next(c for c in cfg.track.layout.clipped_sleepers if c >= 60)
     d, _, _ = _delta(cfg, base, "missing_clip", {"sleeper": float(s)})
-    sl = np.nan_to_num(d["sleeper"].reshape(2, -1))
+    sl = np.nan_to_num(d["sleeper"].reshape(3, -1)[1:])  # the two bands above 1.6 kHz
     near = np.abs(sl[:, s - 2:s + 1]).max()
     far = np.abs(np.delete(sl, np.r_[s - 4:s + 3], axis=1)).max()
     assert near > 2.0 and far < 0.5 * near
@@ -162,6 +164,51 @@ def test_roughness_level_raises_the_force_by_its_level(cfg, base):
     assert 6.0 < np.nanmedian(fz[_bands(1000, 5000)]) < 12.0
 
 
+def test_fastening_footprint_moves_the_rail_resonances_not_p2(cfg, base):
+    d, chans, _ = _delta(cfg, base, "fastening_footprint", {"length_factor": 4.0})
+    rz = d["bands"][chans.index("track/s075/rail/Z")]
+    fz = d["bands"][chans.index("wheel1/dynamometer/Z")]
+    assert max(np.nanmax(np.abs(rz[_bands(1500, 8000)])), np.nanmax(np.abs(fz[_bands(1500, 8000)]))) > 1.0
+    assert np.nanmax(np.abs(fz[_bands(25, 250)])) < 0.5
+
+
+def test_support_variation_raises_the_sleeper_passing_line(cfg, base):
+    f_sp = cfg.condition.speed_m_per_s / float(np.mean(cfg.track.layout.spans_m()))  # 28.7 Hz
+    d, chans, _ = _delta(cfg, base, "support_variation", {"between_ratio": 0.6})
+    fz = d["bands"][chans.index("wheel1/dynamometer/Z")]
+    line = int(np.argmin(np.abs(np.log(BAND_CENTRES_HZ / f_sp))))
+    assert fz[line] > 6.0, fz[:8]  # the equivalent irregularity: a dip in every span, once a span
+    assert np.nanmedian(np.abs(fz[_bands(1000, 5000)])) < 0.5  # a long-wave excitation
+
+
+def test_wheelset_flexibility_is_a_lateral_peak(cfg, base):
+    d, chans, _ = _delta(cfg, base, "wheelset_flexibility", {"frequency_hz": 800.0})
+    fy = [d["bands"][chans.index(f"wheel1/{i}/Y")] for i in ("dynamometer", "axlebox")]
+    fz = d["bands"][chans.index("wheel1/dynamometer/Z")]
+    assert max(np.nanmax(np.abs(f[_bands(500, 1300)])) for f in fy) > 1.5
+    assert np.nanmax(np.abs(fz[_bands(25, 400)])) < 0.5  # the vertical dynamics below it untouched
+
+
+@pytest.mark.parametrize("name, theta", [("rail_dip", {"sleeper": 62.0, "depth_um": 60.0}),
+                                         ("lost_pad_support", {"sleeper": 62.0})])
+def test_local_defects_show_where_they_are(cfg, base, name, theta):
+    # wheel 2 (starting at sleeper 51) passes sleeper 62 within the run
+    d, _, _ = _delta(cfg, base, name, theta)
+    low = np.nan_to_num(d["sleeper"].reshape(3, -1)[0])  # the vertical force 60-600 Hz, sleeper by sleeper
+    s = int(theta["sleeper"])
+    near = np.abs(low[s - 2:s + 1]).max()  # sleepers s-1 .. s+1
+    far = np.abs(np.delete(low, np.r_[s - 4:s + 6])).max()
+    assert near > 2.0 and far < 0.5 * near, (near, far)
+
+
+def test_a_local_effect_takes_a_sleeper_of_the_ring():
+    from twin.config import ConfigError, config_from_toml
+
+    with pytest.raises(ConfigError, match="rail_dip: sleeper = 3.5 is not a sleeper number"):
+        config_from_toml("[effects.rail_dip]\nsleeper = 3.5\ndepth_um = 20\n")
+    assert config_from_toml("[effects.lost_pad_support]\nsleeper = 3\n").effects == {"lost_pad_support": {"sleeper": 3.0}}
+
+
 def _measured(cfg, tmp_path, effects, name="m.mcap", duration=2.0, seed=77, baseline=PUBLISHED):
     from twin.gap.blind import make_measured
 
@@ -184,6 +231,22 @@ def test_fitting_recovers_a_planted_parameter(cfg, tmp_path, name, theta, tol):
     (k, v), = theta.items()
     assert abs(d.selected[0].params[k] - v) <= tol  # within 15 % of the prior range from 2 s of data
     assert d.shrinkage_held is not None and d.shrinkage_held > 0.5
+
+
+def test_a_rail_dip_is_found_at_its_span_among_the_local_defects(tmp_path):
+    # the rig as configured; 3 s so that both wheels pass span 58 (the fit half has wheel
+    # 1's sleeper passes, the held-out half wheel 2's)
+    from twin.gap.diagnosis import diagnose
+    from twin.gap.record import load_record
+
+    cfg = load_config(None)
+    rec = load_record(_measured(cfg, tmp_path, {"rail_dip": {"sleeper": 58.0, "depth_um": 40.0}}, duration=3.0,
+                                baseline="twin"))
+    d = diagnose(rec, cfg, ["rail_dip", "lost_pad_support", "missing_clip"], n_seeds=2, workers=2)
+    assert [c.name for c in d.selected] == ["rail_dip"], d.statement
+    c = d.selected[0]
+    assert abs(c.params["sleeper"] - 58) <= 1 and abs(c.params["depth_um"] - 40.0) <= 12.5  # a quarter of the prior
+    assert c.verdict == "explains" and d.shrinkage_held > 0.5
 
 
 def test_gap_command_writes_a_report_and_refuses_bad_input(cfg, tmp_path):

@@ -142,3 +142,33 @@ def test_a_sector_the_half_barely_touched_is_no_mean_force():
                         np.ones((nseg, 2, 200)), np.ones((nseg, 2, 200)))
     ring = f.combine()["ring"][0]
     assert np.isnan(ring[14]) and np.allclose(np.delete(ring, 14), 4500.0)
+
+
+def test_the_report_names_a_cell_at_a_family_wise_five_percent():
+    from scipy.stats import norm
+
+    from twin.gap.diagnosis import Z_SIGNIFICANT, report_threshold
+
+    rng = np.random.default_rng(5)
+    for n in (1000, 3000):
+        z = report_threshold(n)
+        assert 2 * n * norm.sf(z) == pytest.approx(0.05)  # two-sided, Bonferroni over the cells
+        # a recording of the twin itself: pure noise cells - at |z| > 3 a thousand give a few,
+        # at the report's threshold one in twenty recordings gives any
+        hits = [(np.abs(rng.standard_normal(n)) > z).any() for _ in range(400)]
+        assert 0.02 < np.mean(hits) < 0.09
+    assert report_threshold(10) == Z_SIGNIFICANT  # never below the statistics' own threshold
+
+
+def test_a_few_seeds_variance_floor_is_unbiased():
+    # three seeds: a sample variance with 2 degrees of freedom, whose median is 0.69 sigma^2
+    from twin.gap.diagnosis import Layout, _pooled_var
+
+    lay = Layout(["wheel1/dynamometer/Z"], ["wheel1/dynamometer/Z"], 5000)  # many cells: a sharp median
+    rng = np.random.default_rng(1)
+    x = rng.standard_normal((3, sum(lay.sizes.values())))
+    var = np.var(x, axis=0, ddof=1)
+    pooled = lay.unflat(_pooled_var(lay, var, 2))["sleeper"]
+    floor = np.min(pooled)
+    assert floor == pytest.approx(1.0, abs=0.05)  # the median scaled by 2 / chi2.median(2): sigma^2
+    assert np.median(lay.unflat(var)["sleeper"]) == pytest.approx(np.log(2), abs=0.03)

@@ -115,7 +115,7 @@ def _effect_params(rng: np.random.Generator, name: str, cfg: RigConfig) -> dict[
     e = effect(name)
     out = {}
     for p in e.parameters:
-        out[p.name] = float(rng.choice(cfg.track.layout.clipped_sleepers)) if p.discrete else float(rng.uniform(p.lo, p.hi))
+        out[p.name] = float(rng.choice(e.site_choices(cfg.track.layout))) if p.discrete else float(rng.uniform(p.lo, p.hi))
     return out
 
 
@@ -281,8 +281,9 @@ def summarise(rows: list[dict[str, Any]], seed: int, duration_s: float, wall_s: 
                                       for k in [NONE, *OUTSIDE_CASES]},
         "median_heldout_shrinkage_when_right": float(np.median(shr)) if shr else None,
         "median_param_error_of_range": float(np.median(perr)) if perr else None,
-        "missing_clip_sleeper_error": [v for r in right for k, v in r.get("param_error", {}).items()
-                                       if k.endswith(".sleeper")],
+        "local_site_error_sleepers": {n: [r["param_error"][f"{n}.sleeper"] for r in right
+                                          if f"{n}.sleeper" in r.get("param_error", {})]
+                                      for n in candidates(baseline) if LIBRARY[n].local},
         "confusion": conf, "rows": rows,
     }
 

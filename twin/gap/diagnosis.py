@@ -6,7 +6,9 @@ it, and how far it shrinks on data not used for the fit.
    ``n_seeds`` roughness seeds (the measured roughness is unknown): their spread, with
    the measured segments' own scatter, is the control band of every feature (band
    level per channel, force per ring sector, high-frequency force per sleeper). A
-   feature's gap counts only where it leaves the band: ``|z| > Z_SIGNIFICANT``.
+   feature's gap counts only where it leaves the band: ``|z| > Z_SIGNIFICANT``; the
+   report names a cell ("where", "unexplained") only at a family-wise 5 % over all the
+   cells (:func:`report_threshold`, about |z| > 4 for a thousand cells).
 2. **Which effect.** Each candidate's response (its change of every feature) is known
    exactly for sensor effects and from solver runs at a few parameter values for
    physics effects (same roughness seed as the baseline, so the change is free of
@@ -34,7 +36,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from twin.config import RigConfig
-from solver_bridge.effects import BASELINE_PUBLISHED, BASELINE_TWIN, LIBRARY, Effect, candidates, check_baseline, effect
+from solver_bridge.effects import (BASELINE_PUBLISHED, BASELINE_TWIN, LIBRARY, Effect, Parameter, candidates,
+                                   check_baseline, effect)
 from recordings.compare import nominal_centre_hz
 from twin.gap.features import BAND_CENTRES_HZ, N_SECTORS, SLEEPER_BANDS_HZ, SegmentFeatures, segment_features
 
@@ -42,6 +45,18 @@ N_SLEEPER_BANDS = len(SLEEPER_BANDS_HZ)
 from twin.gap.record import Record, RecordError
 
 Z_SIGNIFICANT = 3.0
+# What the report claims ("where", "unexplained") holds over all the cells at once: at
+# |z| > 3 a thousand cells of a recording of the twin itself would give about three
+# by chance. A cell is named when it leaves the band at a family-wise 5 % (two-sided,
+# Bonferroni over the cells the held-out half saw) - never below Z_SIGNIFICANT.
+FAMILY_ALPHA = 0.05
+
+
+def report_threshold(n_cells: int) -> float:
+    """The |z| above which a cell is named in the report, for ``n_cells`` cells."""
+    from scipy.stats import norm
+
+    return max(Z_SIGNIFICANT, float(norm.isf(0.5 * FAMILY_ALPHA / max(n_cells, 1))))
 MIN_SCORE = 10.0  # held-out chi-square drop (after the BIC penalty) for an effect to count
 MAX_EFFECTS = 3
 # Accepting an effect (judged on the held-out half, with every selected effect applied):
@@ -114,15 +129,27 @@ class Layout:
                 "sleeper": v[b:]}
 
 
-def _pooled_var(layout: Layout, var: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Seed variance from a few seeds is itself noisy: never below the median of its row."""
+def _pooled_var(layout: Layout, var: NDArray[np.float64], dof: int) -> NDArray[np.float64]:
+    """Seed variance from a few seeds (``dof`` = seeds - 1) is itself noisy: never below
+    the variance its row's median says, nor, for a band, the one the median over the
+    channels in that band says (the roughness drives every channel at a frequency alike;
+    below 100 Hz a row's median, set by the quieter bands above, would not hold a band's
+    scatter). The median of a sample variance with ``dof`` degrees of freedom is
+    sigma^2 chi2.median(dof) / dof - 0.69 sigma^2 from three seeds - so a median is
+    scaled up by the inverse before it stands for sigma^2."""
+    from scipy.stats import chi2
+
+    k = max(dof, 1) / float(chi2.median(max(dof, 1)))
     u = layout.unflat(var.copy())
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a band no channel has (the rail's lowest) stays NaN
+        u["bands"] = np.fmax(u["bands"], k * np.nanmedian(u["bands"], axis=0, keepdims=True))
     for key in ("bands", "ring"):
         m = u[key]
         med = np.nanmedian(m, axis=1, keepdims=True)
-        u[key] = np.fmax(m, med)
+        u[key] = np.fmax(m, k * med)
     sl = u["sleeper"].reshape(N_SLEEPER_BANDS, -1)
-    u["sleeper"] = np.fmax(sl, np.nanmedian(sl, axis=1, keepdims=True)).ravel()
+    u["sleeper"] = np.fmax(sl, k * np.nanmedian(sl, axis=1, keepdims=True)).ravel()
     return layout.flat(u)
 
 
@@ -215,8 +242,8 @@ class Response:
         return self.delta[next(i for i, g in enumerate(self.grid) if g == params)]
 
 
-def _knots(e: Effect) -> list[float]:
-    p = e.parameters[0]
+def _knots(e: Effect, p: Parameter | None = None) -> list[float]:
+    p = p or e.parameters[0]
     return [p.lo + f * (p.hi - p.lo) for f in KNOTS]
 
 
@@ -283,6 +310,7 @@ class Diagnosis:
     baseline: str = BASELINE_TWIN  # the twin the gap is measured against (solver_bridge.effects.BASELINES)
     rejected: list[Candidate] = field(default_factory=list)  # selected by score, then refused by the rule
     statement: str = ""  # the diagnosis in one sentence (explained / partly explained / unexplained)
+    z_report: float = Z_SIGNIFICANT  # |z| above which "where" and "unexplained" name a cell (report_threshold)
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -295,6 +323,7 @@ class Diagnosis:
             "significant_cells_held_out_after": None if self.z_after_held is None
             else int(np.sum(np.abs(self.z_after_held) > Z_SIGNIFICANT)),
             "where": self.where,
+            "where_threshold_z": self.z_report,
             "unexplained": self.unexplained,
             "characteristic_bands": self.characteristic,
             "timing_s": self.timing_s,
@@ -487,7 +516,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         phys_keys: dict[str, list[tuple[dict[str, float], str]]] = {}
         for n in names:
             e = LIBRARY[n]
-            if e.kind != "physics" or n == "missing_clip":
+            if e.kind != "physics" or e.local:
                 continue
             if n == "ring_out_of_round":
                 hi = e.parameters[0].hi
@@ -520,7 +549,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
             F = np.stack([layout.flat(b.combine(idx, wheel)) for b in base_feats])
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # a feature no seed reached is NaN, and stays out
-                return np.nanmean(F, axis=0), _pooled_var(layout, np.nanvar(F, axis=0, ddof=1)) * (1 + 1 / n_seeds)
+                return np.nanmean(F, axis=0), _pooled_var(layout, np.nanvar(F, axis=0, ddof=1), n_seeds - 1) * (1 + 1 / n_seeds)
 
         mu, _v = twin_stats(None)
         muA, varA = twin_stats(A, 1)
@@ -546,6 +575,9 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         # responses ---------------------------------------------------------------------
         t1 = time.perf_counter()
         responses: dict[str, Response] = {}
+        # local effects: sited from the fit half's gap, submitted first so the pool runs them meanwhile
+        local = [n for n in names if LIBRARY[n].local]
+        local_keys = {n: _submit_local(LIBRARY[n], layout, zA, cfg, runs, Ds) for n in local}
         for n in names:
             e = LIBRARY[n]
             if e.kind == "sensor":
@@ -578,8 +610,8 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
                 dk = ([np.zeros_like(deltas[0])] if off is not None else []) + deltas
                 xs = np.linspace(p.lo, p.hi, GRID)
                 responses[n] = Response(e, [{p.name: float(x)} for x in xs], _interp_delta(xk, dk, xs))
-        if "missing_clip" in names:
-            responses["missing_clip"] = _missing_clip_response(layout, zA, cfg, runs, Ds, base0_s)
+        for n in local:
+            responses[n] = _local_response(LIBRARY[n], layout, runs, base0_s, *local_keys[n])
         timing["responses_s"] = time.perf_counter() - t1
         say(f"responses: {len(responses)} effects")
 
@@ -656,15 +688,17 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
                     by_ch[chn] = float(1.0 - u_a["bands"][i][m].sum() / u_b["bands"][i][m].sum())
         timing["verify_s"] = time.perf_counter() - t3
         za = zB if z_after is None else z_after
-        unexplained = _describe_cells(layout, okB & (np.abs(za) > Z_SIGNIFICANT), za)
-        where = _describe_cells(layout, sig_mask, zB)
+        z_rep = report_threshold(int(np.sum(okB)))
+        unexplained = _describe_cells(layout, okB & (np.abs(za) > z_rep), za)
+        where = _describe_cells(layout, okB & (np.abs(zB) > z_rep), zB)
         charac = _characteristic(cfg, measured, rec0, rec_after)
         timing["total_s"] = time.perf_counter() - t_all
         return Diagnosis(layout, selected, ranking, zB, z_after, y_all - mu, gap_after, shrink, by_ch, unexplained,
                          where, timing, runs.n_runs - n_runs0 + 1 + n_verify, y_all, mu,
                          twin_after, charac, okB, findings, view, rejected,
                          "no effect fitted: the data's operating condition is not the file's (see the checks)"
-                         if any(f.blocks_fitting for f in findings) else statement(selected, unexplained, where))
+                         if any(f.blocks_fitting for f in findings) else statement(selected, unexplained, where),
+                         z_rep)
     finally:
         if session is None:
             sess.close()
@@ -704,25 +738,61 @@ def _fit(resp: Response, gA, sA, okA, gB, sB, okB, nB: int) -> Candidate:  # noq
                      chiB0, chiB1, pen, chiB0 - chiB1 - pen, resp.note)
 
 
-def _missing_clip_response(layout: Layout, zA, cfg: RigConfig, runs: Runs, Ds: float,  # noqa: ANN001
-                           base0_s) -> Response:  # noqa: ANN001
-    """Localise first (the sleepers whose high-frequency force leaves the band in the
-    fit half), then run the clip removed at the two best clipped candidates."""
-    e = LIBRARY["missing_clip"]
+LOCAL_CANDIDATES = 2  # sites of a local effect run, the strongest local gaps first
+
+
+def _submit_local(e: Effect, layout: Layout, zA, cfg: RigConfig, runs: Runs, Ds: float):  # noqa: ANN001, ANN202
+    """Localise first (the sites whose sleeper-pass features leave the band in the fit
+    half), then submit runs of the effect at the best sites: at its second parameter's
+    knots where it has one (a dip's depth), else as it is (a clip or a pad lost)."""
     u = layout.unflat(np.abs(zA))
     zs = np.nan_to_num(u["sleeper"]).reshape(N_SLEEPER_BANDS, -1).sum(axis=0)
     n = zs.size
     local = zs + 0.5 * (np.roll(zs, 1) + np.roll(zs, -1))
-    clipped = np.array(cfg.track.layout.clipped_sleepers) - 1
-    # a clipped sleeper's score: the strongest local gap within one sleeper of it
-    score = np.array([max(local[(c + d) % n] for d in (-1, 0, 1)) for c in clipped])
-    cand = [int(clipped[i]) + 1 for i in np.argsort(-score)[:2]]
-    keys = [(s, runs.submit({"missing_clip": {"sleeper": float(s)}}, Ds, 0)) for s in cand]
+    sites = np.array(e.site_choices(cfg.track.layout)) - 1
+    if e.parameters[0].sites == "clipped":
+        # clipped sleepers are a few apart: the strongest local gap within one sleeper of one
+        score = np.array([max(local[(c + d) % n] for d in (-1, 0, 1)) for c in sites])
+    elif e.name == "rail_dip":
+        # a dip at the mid-span after sleeper s: the wheel's P2 response starts as it leaves
+        # the dip, nearest sleeper s + 1, and rings on past s + 2 (decaying)
+        score = zs[(sites + 1) % n] + 0.5 * zs[(sites + 2) % n]
+    else:
+        score = local[sites]
+    cand = [int(sites[i]) + 1 for i in np.argsort(-score, kind="stable")[:LOCAL_CANDIDATES]]
+    sp = e.parameters[0].name
+    extra = e.parameters[1:]
+    keys = []
+    for site in cand:
+        if extra:
+            q = extra[0]
+            for v in _knots(e, q)[1:]:
+                th = {sp: float(site), q.name: v}
+                keys.append((th, runs.submit({e.name: th}, Ds, 0)))
+        else:
+            keys.append(({sp: float(site)}, runs.submit({e.name: {sp: float(site)}}, Ds, 0)))
+    return cand, keys
+
+
+def _local_response(e: Effect, layout: Layout, runs: Runs, base0_s, cand: list[int],  # noqa: ANN001
+                    keys: list) -> Response:  # noqa: ANN001
+    sp = e.parameters[0].name
     grid, dl = [], []
-    for s, k in keys:
-        grid.append({"sleeper": float(s)})
-        dl.append(layout.flat(runs.result(k).combine()) - base0_s)
-    return Response(e, grid, np.stack(dl), f"candidates from the local gap: sleepers {', '.join(map(str, cand))}")
+    if len(e.parameters) == 1:
+        for th, k in keys:
+            grid.append(dict(th))
+            dl.append(layout.flat(runs.result(k).combine()) - base0_s)
+    else:
+        q = e.parameters[1]
+        xs = np.linspace(q.lo, q.hi, GRID // 4 + 1)
+        for site in cand:
+            mine = [(th, k) for th, k in keys if th[sp] == site]
+            xk = [q.off if q.off is not None else q.lo] + [th[q.name] for th, _k in mine]
+            dk = [np.zeros_like(base0_s)] + [layout.flat(runs.result(k).combine()) - base0_s for _th, k in mine]
+            for x, d in zip(xs, _interp_delta(xk, dk, xs)):
+                grid.append({sp: float(site), q.name: float(x)})
+                dl.append(d)
+    return Response(e, grid, np.stack(dl), f"sites from the local gap: sleepers {', '.join(map(str, cand))}")
 
 
 def _characteristic(cfg: RigConfig, measured: Record, twin: Record, after: Record | None) -> list[dict[str, Any]]:

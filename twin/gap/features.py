@@ -2,17 +2,19 @@
 high-frequency contact force sleeper by sleeper - per short segment of a run, so any
 subset of segments (the fit half, the held-out half) gives its own estimate.
 
-- ``bands``: 1/3-octave band levels (dB re 1 unit^2) of every channel, 100 Hz-10 kHz
-  (Welch, Hann, 2048 samples), per segment.
+- ``bands``: 1/3-octave band levels (dB re 1 unit^2) of every channel, 25 Hz-10 kHz
+  (Welch, Hann, 2048 samples; below 90 Hz, where sleeper passing and its harmonics lie,
+  half-segment windows), per segment.
 - ``ring``: mean dynamometer force (N) in 16 equal sectors of the ring, by the wheel's
   arc: where a quasi-static cause (an out-of-round ring) shows.
   The rail sensor's band levels come from its pass-by windows only (one span centred on
   its sleeper, as the rig analyses it; a pass-by belongs to the segment holding its
   centre): between pass-bys the rail at the sensor hardly moves, and whole-segment
   levels would only measure how close the wheels happened to be.
-- ``sleeper``: level (dB re 1 N^2) of the vertical dynamometer force in two bands
-  (1.6-3.2 and 3.2-6 kHz) while a wheel is within half a span of each sleeper, both
-  wheels pooled: where a local cause (a missing clip) shows.
+- ``sleeper``: level (dB re 1 N^2) of the vertical dynamometer force in three bands
+  (60-600 Hz, 1.6-3.2 and 3.2-6 kHz) while a wheel is within half a span of each
+  sleeper, both wheels pooled: where a local cause shows (a dip or a hanging sleeper
+  low, a missing clip high).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 from scipy import signal
+from scipy.stats import chi2
 
 from twin.gap.record import Record
 
@@ -32,10 +35,18 @@ N_SECTORS = 16
 # a sector mean over fewer samples than this share of a typical sector's (in the same
 # set of segments) is a few milliseconds of the dynamics, not a mean force: left out
 RING_MIN_SHARE = 0.25
-SLEEPER_BANDS_HZ = ((1600.0, 3200.0), (3200.0, 6000.0))
-BAND_CENTRES_HZ = np.array([10 ** (k / 10) for k in range(20, 41)])  # 100 Hz .. 10 kHz
+# the vertical force sleeper by sleeper: a local cause of the track below 1 kHz (a dip,
+# a hanging sleeper: the wheel's P2 response) and above 1.6 kHz (a missing clip)
+SLEEPER_BANDS_HZ = ((60.0, 600.0), (1600.0, 3200.0), (3200.0, 6000.0))
+BAND_CENTRES_HZ = np.array([10 ** (k / 10) for k in range(14, 41)])  # 25 Hz .. 10 kHz
 BAND_EDGES_HZ = np.column_stack([BAND_CENTRES_HZ * 2 ** (-1 / 6), BAND_CENTRES_HZ * 2 ** (1 / 6)])
 NPERSEG = 2048
+FEW_SEGMENTS = 6  # a feature seen in this many segments of a half or fewer has its spread pooled
+# the bands below this (sleeper passing and its harmonics: tens of Hz) from half-segment
+# Welch windows (8 Hz bins at 25.6 kHz): 2048 samples would leave a 1/3-octave band there
+# with no bin; a rail pass-by window (one span, ~30 ms) cannot resolve them at all
+LOW_BANDS_BELOW_HZ = 90.0
+LOW = BAND_CENTRES_HZ < LOW_BANDS_BELOW_HZ
 
 
 @dataclass
@@ -85,7 +96,14 @@ class SegmentFeatures:
             nb = np.sum(np.isfinite(bb), axis=0)
             sd = np.sqrt(np.nansum((bb - np.nanmean(bb, axis=0)) ** 2, axis=0) / np.maximum(nb - 1, 1))
             # a channel seen in one segment only (a rail pass-by) takes its channel's median spread
-            sd = np.where(nb > 1, sd, np.nanmedian(np.where(nb > 1, sd, np.nan), axis=1, keepdims=True))
+            row_med = np.nanmedian(np.where(nb > 1, sd, np.nan), axis=1, keepdims=True)
+            sd = np.where(nb > 1, sd, row_med)
+            # a channel seen in a few segments only (the rail's pass-bys: about three a half in
+            # 10 s) has a spread of few degrees of freedom: never below its row's median,
+            # scaled as the median of a chi-square sample variance says (sigma^2 chi2.median(dof) / dof)
+            few = (np.nanmax(nb, axis=1, keepdims=True) <= FEW_SEGMENTS) & (nb > 1)
+            dof = np.maximum(nb - 1, 1)
+            sd = np.where(few, np.fmax(sd, row_med * np.sqrt(dof / chi2.median(dof))), sd)
             b = sd / np.sqrt(np.maximum(nb, 1))
             per = self.ring_sum[idx] / self.ring_n[idx]
             cnt = np.sum(np.isfinite(per), axis=0)
@@ -101,18 +119,23 @@ def channel_order(rec: Record) -> list[str]:
 
 
 def band_levels(x: NDArray[np.float64], fs: float) -> NDArray[np.float64]:
-    """(..., n) -> (..., n_bands) 1/3-octave band levels, dB re 1 unit^2."""
+    """(..., n) -> (..., n_bands) 1/3-octave band levels, dB re 1 unit^2 (the low bands
+    from windows of half the record, the rest from 2048-sample windows)."""
     f, p = signal.welch(x, fs, nperseg=min(NPERSEG, x.shape[-1]), axis=-1)
-    return _third_octaves(f, p)
+    out = _third_octaves(f, p)
+    fl, pl = signal.welch(x, fs, nperseg=max(x.shape[-1] // 2, 1), axis=-1)
+    out[..., LOW] = _third_octaves(fl, pl)[..., LOW]
+    return out
 
 
 def _third_octaves(f: NDArray[np.float64], p: NDArray[np.float64]) -> NDArray[np.float64]:
-    """A one-sided PSD (..., n_freq) summed into the 1/3-octave bands, dB."""
+    """A one-sided PSD (..., n_freq) summed into the 1/3-octave bands, dB (NaN for a
+    band with no bin)."""
     df = f[1] - f[0]
     out = np.empty(p.shape[:-1] + (len(BAND_CENTRES_HZ),))
     for i, (lo, hi) in enumerate(BAND_EDGES_HZ):
         sel = (f >= lo) & (f < hi)
-        out[..., i] = 10 * np.log10(np.sum(p[..., sel], axis=-1) * df + 1e-30)
+        out[..., i] = 10 * np.log10(np.sum(p[..., sel], axis=-1) * df + 1e-30) if sel.any() else np.nan
     return out
 
 
@@ -183,6 +206,7 @@ def _passby_bands(rec: Record, chans: list[str], rail: list[int], bands: NDArray
             cnt[seg] += 1
     with np.errstate(invalid="ignore"):
         bands[:, rail, :] = acc / cnt[:, None, None]
+    bands[np.ix_(np.arange(nseg), rail, np.flatnonzero(LOW))] = np.nan  # a one-span window has no sleeper passing
 
 
 def _window_band_levels(x: NDArray[np.float64], fs: float) -> NDArray[np.float64]:

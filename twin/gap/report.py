@@ -187,7 +187,7 @@ img{{max-width:100%}}</style></head><body>
 {summary['timing_s']['total_s']:.0f} s</p>
 <p>{verdict}</p>{shrink}
 <h2>Checks before fitting (the condition read from the data, the instruments' health)</h2><ul>{li([f.message for f in d.findings] or ["none: the data's static load and speed are the file's, every channel alive"])}</ul>
-<h2>Where (held-out half, |z| &gt; {Z_SIGNIFICANT:g})</h2><ul>{li(d.where)}</ul>
+<h2>Where (held-out half, |z| &gt; {d.z_report:.2f}: a family-wise 5 % over the cells)</h2><ul>{li(d.where)}</ul>
 <h2>Unexplained after the selected effects</h2><ul>{li(d.unexplained)}</ul>
 <h2>Ranking (fit on half A, scored on half B)</h2>
 <p>Each effect and the reported gap it comes from (its item number): vtrack's <code>docs/effects.md</code>.</p>
