@@ -79,7 +79,11 @@ def main() -> None:
         f"{args.recordings} recordings of `vtrack run --record` ({args.duration:g} s each, the default rig, each its "
         "own roughness and DAQ noise seed), each diagnosed by `vtrack gap --json` against its own configuration "
         "with the whole library (the configured twin as the baseline): "
-        f"**no effect selected in {clean} of {len(rows)}** (target at least 19 of 20).", "",
+        f"**no effect selected in {clean} of {len(rows)}** (target at least 19 of 20); "
+        f"{sum(1 for r in rows if r['statement'] == 'no significant gap')} of them with no significant gap at all. "
+        f"`vtrack gap` wall time on a {args.duration:g} s recording, whole library, 2 local workers: median "
+        f"**{np.median([r['gap_s'] for r in rows]):.0f} s**, longest {max(r['gap_s'] for r in rows):.0f} s "
+        f"(target at most 5 minutes), {int(np.median([r['twin_runs'] for r in rows]))} twin runs.", "",
         "| recording | roughness seed | noise seed | selected | rejected | diagnosis | gap wall |",
         "|---|---|---|---|---|---|---|",
     ]
