@@ -181,6 +181,19 @@ def test_support_variation_raises_the_sleeper_passing_line(cfg, base):
     assert np.nanmedian(np.abs(fz[_bands(1000, 5000)])) < 0.5  # a long-wave excitation
 
 
+def test_the_twins_own_support_hardly_varies_between_sleepers():
+    # why support_variation is an effect and not the baseline: the configured twin's static
+    # flexibility at mid-span is within a few % of that at a sleeper (Chaar & Berg: 1 / 0.7)
+    from solver_bridge.effect_run import base_track, rail_flexibility_at
+
+    c = load_config(None)
+    _model, tr = base_track(c.rolling_inputs())
+    spans = np.asarray(c.track.layout.spans_m())
+    at = np.concatenate([[0.0], np.cumsum(spans)[:-1]])
+    ratio = rail_flexibility_at(tr, at + 0.5 * spans) / rail_flexibility_at(tr, at)
+    assert 1.0 < np.median(ratio) < 1.05
+
+
 def test_wheelset_flexibility_is_a_lateral_peak(cfg, base):
     d, chans, _ = _delta(cfg, base, "wheelset_flexibility", {"frequency_hz": 800.0})
     fy = [d["bands"][chans.index(f"wheel1/{i}/Y")] for i in ("dynamometer", "axlebox")]

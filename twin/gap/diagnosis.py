@@ -72,7 +72,8 @@ ACCEPT_RESIDUAL = 0.25
 PARTIAL_SHARE = 0.2
 ACCEPT_RULE = (f"An effect counts where its fitted response moves the features by at least {FOOTPRINT_Z:g} held-out "
                f"sigma (its footprint): it explains when, with every selected effect applied, it removes at least "
-               f"{100 * ACCEPT_SHARE:.0f} % of the held-out chi-square over the footprint's significant cells and "
+               f"{100 * ACCEPT_SHARE:.0f} % of the held-out chi-square over the footprint's cells the report names (a "
+               f"family-wise {100 * FAMILY_ALPHA:.0f} % over all cells) and "
                f"leaves at most {100 * ACCEPT_RESIDUAL:.0f} % of them significant; it partly explains from "
                f"{100 * PARTIAL_SHARE:.0f} %; otherwise it is rejected and the gap reported unexplained. A parameter "
                "at the edge of its prior range is reported as such, and the residual in its footprint is not "
@@ -411,18 +412,21 @@ def _edges(e: Effect, params: dict[str, float]) -> list[str]:
 
 
 def judge(selected: list[Candidate], deltas: list[NDArray[np.float64]], zB: NDArray[np.float64],
-          z_after: NDArray[np.float64], sB: NDArray[np.float64], okB: NDArray[np.bool_]) -> None:
+          z_after: NDArray[np.float64], sB: NDArray[np.float64], okB: NDArray[np.bool_],
+          z_gap: float = Z_SIGNIFICANT) -> None:
     """Set each selected candidate's verdict by the acceptance rule (ACCEPT_RULE), in
     the order they were selected; ``deltas``: each one's fitted response (flat),
-    ``zB`` / ``z_after``: the held-out gap in sigmas before / with all of them applied."""
+    ``zB`` / ``z_after``: the held-out gap in sigmas before / with all of them applied;
+    ``z_gap``: the |z| of a cell the report names (an effect explains only a gap the
+    report would name: :func:`report_threshold`)."""
     spent = np.zeros(zB.size, bool)  # footprints of effects fitted at their prior's edge
     for c, d in zip(selected, deltas):
         c.at_edge = _edges(LIBRARY[c.name], c.params)
         fp = okB & (np.abs(np.nan_to_num(d)) >= FOOTPRINT_Z * np.where(okB, sB, np.inf))
-        sig = fp & (np.abs(zB) > Z_SIGNIFICANT) & ~spent
+        sig = fp & (np.abs(zB) > z_gap) & ~spent
         c.footprint_cells = int(np.sum(fp))
         if not sig.any():
-            shadowed = (fp & spent & (np.abs(zB) > Z_SIGNIFICANT)).any()
+            shadowed = (fp & spent & (np.abs(zB) > z_gap)).any()
             c.verdict = ("rejected: it acts only where an effect at its prior's edge left a residual" if shadowed
                          else "rejected: it acts nowhere the held-out gap is significant")
             if c.at_edge:
@@ -432,7 +436,7 @@ def judge(selected: list[Candidate], deltas: list[NDArray[np.float64]], zB: NDAr
         if c.at_edge:
             spent |= fp
         share = float(1.0 - loss(z_after[sig]) / loss(zB[sig]))
-        resid = float(np.mean(np.abs(z_after[sig]) > Z_SIGNIFICANT))
+        resid = float(np.mean(np.abs(z_after[sig]) > z_gap))
         c.share_in_footprint, c.residual_in_footprint = share, resid
         if share >= ACCEPT_SHARE and resid <= ACCEPT_RESIDUAL:
             c.verdict = "explains"
@@ -661,10 +665,11 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
             return np.where(okB, (yB - twB) / sB, 0.0), y_all - tw, tw, recv
 
         z_after, gap_after, twin_after, rec_after = verify_set(selected)
+        z_rep = report_threshold(int(np.sum(okB)))
         rejected: list[Candidate] = []
         n_verify = 1 if selected and verify else 0
         while selected:  # judge; drop the rejected and verify the rest again (each pass drops one at least)
-            judge(selected, deltas_of(selected), zB, z_after, sB, okB)
+            judge(selected, deltas_of(selected), zB, z_after, sB, okB, z_rep)
             bad = [c for c in selected if c.verdict.startswith("rejected")]
             if not bad:
                 break
@@ -688,7 +693,6 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
                     by_ch[chn] = float(1.0 - u_a["bands"][i][m].sum() / u_b["bands"][i][m].sum())
         timing["verify_s"] = time.perf_counter() - t3
         za = zB if z_after is None else z_after
-        z_rep = report_threshold(int(np.sum(okB)))
         unexplained = _describe_cells(layout, okB & (np.abs(za) > z_rep), za)
         where = _describe_cells(layout, okB & (np.abs(zB) > z_rep), zB)
         charac = _characteristic(cfg, measured, rec0, rec_after)
