@@ -786,10 +786,18 @@ def cmd_gap_bench(args: argparse.Namespace) -> int:
         raise BadInput(f"--duration must be in [1, 60] s, got {args.duration:g}")
     if args.out and not Path(args.out).parent.is_dir():
         raise BadInput(f"{args.out}: directory {Path(args.out).parent} does not exist")
-    s = run_blind_check(cfg, args.cases, args.seed, args.duration, args.workers,
-                        progress=lambda m: print(m, file=sys.stderr, flush=True), baseline=args.baseline)
+    if args.resume and not args.out:
+        raise BadInput("--resume goes on from the --out file of an interrupted bench: give --out F.json")
+    from twin.gap.blind import CheckpointError
+
+    try:
+        s = run_blind_check(cfg, args.cases, args.seed, args.duration, args.workers,
+                            progress=lambda m: print(m, file=sys.stderr, flush=True), baseline=args.baseline,
+                            checkpoint=Path(args.out) if args.out else None, resume=args.resume)
+    except CheckpointError as exc:
+        raise BadInput(str(exc)) from None
     if args.out:
-        Path(args.out).write_text(json.dumps(s, indent=1, default=str))
+        Path(args.out).write_text(json.dumps({**s, "finished": True}, indent=1, default=str))
     if args.json:
         print(json.dumps({k: v for k, v in s.items() if k != "rows"}, default=str))
     else:
@@ -977,7 +985,10 @@ def build_parser() -> argparse.ArgumentParser:
     gb.add_argument("--duration", type=float, default=10.0, help="s of each case's measured recording (default 10)")
     gb.add_argument("--config", default=None, help=CONFIG_HELP)
     gb.add_argument("--workers", type=int, default=2)
-    gb.add_argument("--out", default=None, metavar="F.json", help="also write every case")
+    gb.add_argument("--out", default=None, metavar="F.json",
+                    help="also write every case (after each case, so an interrupted bench keeps what it did)")
+    gb.add_argument("--resume", action="store_true",
+                    help="go on from the --out file of an interrupted bench with the same cases, seed and config")
     gb.add_argument("--baseline", choices=BASELINE_CHOICES, default="twin", help="as for `vtrack gap` (default twin)")
     gb.add_argument("--json", action="store_true")
     gb.set_defaults(func=cmd_gap_bench)

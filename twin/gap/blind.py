@@ -203,19 +203,69 @@ def make_measured(cfg: RigConfig, case: dict[str, Any], duration_s: float, path:
             w.write(b.instrument, encode(b), int(round(b.t0_s * 1e9)), channel_metadata(b))
 
 
+class CheckpointError(ValueError):
+    """A bench's checkpoint file is not one this bench can go on from."""
+
+
+def _bench_key(cfg: RigConfig, n_cases: int, seed: int, duration_s: float, baseline: str) -> dict[str, Any]:
+    import dataclasses
+    import hashlib
+
+    conf = hashlib.sha256(json.dumps(dataclasses.asdict(cfg), sort_keys=True, default=str).encode()).hexdigest()[:16]
+    return {"cases": n_cases, "seed": seed, "duration_s": duration_s, "baseline": baseline, "config_sha256": conf}
+
+
+def _resumed_rows(path: Path, key: dict[str, Any], cases: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows of an unfinished bench written to ``path`` (its checkpoint), checked to be
+    this bench's: the same cases, seed, duration, baseline and configuration."""
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise CheckpointError(f"{path}: not a gap-bench checkpoint ({exc})") from None
+    if not isinstance(old, dict) or old.get("bench") != key:
+        raise CheckpointError(f"{path}: a checkpoint of another bench ({(old or {}).get('bench') if isinstance(old, dict) else '?'}"
+                              f" , this one is {key}); give another --out")
+    rows = old.get("rows", [])
+    for r in rows:
+        c = cases[r["case"]] if 0 <= r.get("case", -1) < len(cases) else None
+        if c is None or any(r.get(k) != v for k, v in c.items()):
+            raise CheckpointError(f"{path}: case {r.get('case')} is not this bench's case; give another --out")
+    return rows
+
+
 def run_blind_check(cfg: RigConfig, n_cases: int, seed: int, duration_s: float = 4.0, workers: int = 2,
-                    progress: Callable[[str], None] | None = None, baseline: str = BASELINE_TWIN) -> dict[str, Any]:
+                    progress: Callable[[str], None] | None = None, baseline: str = BASELINE_TWIN,
+                    checkpoint: Path | None = None, resume: bool = False) -> dict[str, Any]:
+    """Run the bench. With ``checkpoint`` every finished case is written there at once
+    (an interrupted bench loses one case at most); with ``resume`` the cases already
+    in it are kept and the bench goes on from the first one missing."""
     from twin.gap.diagnosis import GapSession, diagnose
     from twin.gap.record import load_record
 
     say = progress or (lambda _m: None)
     cases = draw_cases(n_cases, seed, cfg, baseline)
+    key = _bench_key(cfg, n_cases, seed, duration_s, baseline)
+    rows: list[dict[str, Any]] = []
+    if resume and checkpoint is not None and checkpoint.exists():
+        rows = _resumed_rows(checkpoint, key, cases)
+        say(f"resumed: {len(rows)} of {len(cases)} cases from {checkpoint}")
+    elif checkpoint is not None and checkpoint.exists():
+        try:
+            old = json.loads(checkpoint.read_text())
+        except (OSError, ValueError):
+            old = None
+        if isinstance(old, dict) and old.get("finished") is False:
+            raise CheckpointError(f"{checkpoint}: holds an unfinished bench ({len(old.get('rows', []))} cases done): "
+                                  "--resume to go on from it, or give another --out")
+    done = {r["case"] for r in rows}
+    wall_before = sum(float(r.get("wall_s", 0.0)) for r in rows)
     sess = GapSession(cfg, workers, baseline=baseline)
-    rows = []
     t0 = time.perf_counter()
     try:
         with tempfile.TemporaryDirectory(prefix="vtrack-blind-") as tmp:
             for case in cases:
+                if case["case"] in done:
+                    continue
                 t = time.perf_counter()
                 path = Path(tmp) / f"case{case['case']}.mcap"
                 make_measured(cfg, case, duration_s, path, baseline)
@@ -243,12 +293,23 @@ def run_blind_check(cfg: RigConfig, n_cases: int, seed: int, duration_s: float =
                                 errs[f"{c.name}.{p.name}"] = abs(a - b) / (p.hi - p.lo)
                     row["param_error"] = errs
                 rows.append(row)
+                if checkpoint is not None:
+                    _write_checkpoint(checkpoint, key, rows)
                 label = ", ".join(truth) or (case["outside"]["kind"] + " (outside)" if case["outside"] else NONE)
                 say(f"case {case['case'] + 1}/{len(cases)} {label} -> {row['predicted']} "
                     f"{'ok' if row['correct'] else 'WRONG'} - {d.statement} ({row['wall_s']:.0f} s)")
     finally:
         sess.close()
-    return summarise(rows, seed, duration_s, time.perf_counter() - t0, baseline)
+    rows.sort(key=lambda r: r["case"])
+    return {**summarise(rows, seed, duration_s, wall_before + time.perf_counter() - t0, baseline), "bench": key}
+
+
+def _write_checkpoint(path: Path, key: dict[str, Any], rows: list[dict[str, Any]]) -> None:
+    """The rows so far, written whole to a temporary file and renamed over ``path``: a
+    kill mid-write leaves the last checkpoint, not half a file."""
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(json.dumps({"bench": key, "finished": False, "rows": rows}, indent=1, default=str))
+    tmp.replace(path)
 
 
 def summarise(rows: list[dict[str, Any]], seed: int, duration_s: float, wall_s: float,
