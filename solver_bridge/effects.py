@@ -67,6 +67,9 @@ class Effect:
     # why the configured twin already has this physics ("" where it does not): such an
     # effect is a candidate only against the published-model view
     modelled_by_twin: str = ""
+    # a local effect: where it shows in the sleeper-by-sleeper gap, as (sleepers after its
+    # site, weight) pairs; None: at its own sleeper, its neighbours at half weight
+    shows_at: tuple[tuple[int, float], ...] | None = None
 
     @property
     def local(self) -> bool:
@@ -220,7 +223,9 @@ LIBRARY: dict[str, Effect] = {e.name: e for e in (
             Parameter("depth_um", "um", 10.0, 60.0, "depth of the cosine dip (30 mm long) in the rail top", off=0.0)),
            "A local defect on the ring: a rail weld or a dip in the rail top at an arc position (mid-span "
            "after the given sleeper), a cosine dip 30 mm long the wheels roll through once a lap.",
-           "Fz (and rail Z) at 60-600 Hz while the wheels pass that span: the wheel's P2 response to the dip (local on the ring)"),
+           "Fz (and rail Z) at 60-600 Hz while the wheels pass that span: the wheel's P2 response to the dip (local on the ring)",
+           # the wheel's P2 response starts as it leaves the dip, nearest the next sleeper, and rings on
+           shows_at=((1, 1.0), (2, 0.5))),
     Effect("lost_pad_support", 0, "physics",
            (Parameter("sleeper", "1", 1.0, 100.0, "the sleeper whose pad no longer carries it", discrete=True,
                       sites="sleepers"),),
@@ -323,10 +328,7 @@ def _wheel_damping(ch: TwinChange, th: dict[str, float]) -> None:
 
 
 def _missing_clip(ch: TwinChange, th: dict[str, float]) -> None:
-    s = int(round(th["sleeper"]))
-    if s not in ch.inputs.track.layout.clipped_sleepers:
-        raise ValueError(f"effect missing_clip: sleeper {s} has no clip to lose "
-                         f"(clipped: {', '.join(map(str, ch.inputs.track.layout.clipped_sleepers))})")
+    s = _site(ch, "missing_clip", th)
     ch.unclipped = tuple(sorted(set(ch.unclipped) | {s}))
 
 
@@ -387,9 +389,14 @@ RAIL_DIP_LENGTH_M = 0.03
 
 
 def _site(ch: TwinChange, name: str, th: dict[str, float]) -> int:
+    """The 1-based sleeper a local effect sits at, checked to be one of its sites on this ring."""
     s = int(round(th["sleeper"]))
     lay = ch.inputs.track.layout
-    if s not in effect(name).site_choices(lay):
+    e = effect(name)
+    if s not in e.site_choices(lay):
+        if e.parameters[0].sites == "clipped":
+            raise ValueError(f"effect {name}: sleeper {s} has no clip to lose "
+                             f"(clipped: {', '.join(map(str, lay.clipped_sleepers))})")
         raise ValueError(f"effect {name}: sleeper {s} is not on this ring (1-{lay.n_sleepers})")
     return s
 

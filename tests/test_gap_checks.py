@@ -133,3 +133,22 @@ def test_the_sleeper_passing_line_witnesses_the_speed():
     f = data_findings(rec, cfg)
     assert [x.kind for x in f] == ["speed"] and f[0].evidence["by"] == "sleeper-passing line"
     assert abs(f[0].evidence["speed_m_per_s"] / cfg.condition.speed_m_per_s - 0.97) < 0.003
+
+
+def test_a_p2_that_cannot_be_computed_is_a_row_that_says_why(monkeypatch):
+    # the characteristic-bands table is a report extra: P2 failing leaves the other bands
+    # and a P2 row naming the failure, not an empty table or a failed diagnosis
+    from twin.gap import diagnosis
+
+    cfg, rec = _record(seconds=2.0)
+
+    def dead(_cfg):
+        raise RuntimeError("the solver died")
+
+    monkeypatch.setattr(diagnosis, "_p2_hz", dead)
+    rows = diagnosis._characteristic(cfg, rec, rec, None)
+    assert rows[0]["band"] == "P2" and rows[0]["error"] == "P2 not computed: RuntimeError: the solver died"
+    names = [r["band"] for r in rows[1:]]
+    assert "sleeper passing x1" in names and "P2" not in names
+    z = rows[names.index("sleeper passing x1") + 1]["channels"]["wheel1/dynamometer/Z"]
+    assert z["gap_db"] == 0.0  # the same record on both sides

@@ -757,10 +757,8 @@ def _submit_local(e: Effect, layout: Layout, zA, cfg: RigConfig, runs: Runs, Ds:
     if e.parameters[0].sites == "clipped":
         # clipped sleepers are a few apart: the strongest local gap within one sleeper of one
         score = np.array([max(local[(c + d) % n] for d in (-1, 0, 1)) for c in sites])
-    elif e.name == "rail_dip":
-        # a dip at the mid-span after sleeper s: the wheel's P2 response starts as it leaves
-        # the dip, nearest sleeper s + 1, and rings on past s + 2 (decaying)
-        score = zs[(sites + 1) % n] + 0.5 * zs[(sites + 2) % n]
+    elif e.shows_at is not None:
+        score = sum(w * zs[(sites + d) % n] for d, w in e.shows_at)
     else:
         score = local[sites]
     cand = [int(sites[i]) + 1 for i in np.argsort(-score, kind="stable")[:LOCAL_CANDIDATES]]
@@ -808,13 +806,12 @@ def _characteristic(cfg: RigConfig, measured: Record, twin: Record, after: Recor
     lay = cfg.track.layout
     span = float(np.mean(lay.spans_m()))
     note = ""
+    p2_hz: float | None
     try:
         p2_hz = _p2_hz(cfg)
     except Exception as exc:  # noqa: BLE001 (a report extra must not fail the diagnosis: the row says why)
-        p2_hz, note = float("nan"), f"P2 not computed: {type(exc).__name__}: {exc}"
-    bands = characteristic_bands(cfg.wheel, cfg.condition.speed_m_per_s, span, p2_hz if p2_hz == p2_hz else 1.0)
-    if note:
-        bands = bands[1:]
+        p2_hz, note = None, f"P2 not computed: {type(exc).__name__}: {exc}"
+    bands = characteristic_bands(cfg.wheel, cfg.condition.speed_m_per_s, span, p2_hz)
     m = band_levels_in(measured, bands)
     t = band_levels_in(twin, bands)
     a = band_levels_in(after, bands) if after is not None else None

@@ -217,11 +217,13 @@ def _window_band_levels(x: NDArray[np.float64], fs: float) -> NDArray[np.float64
     return _third_octaves(f, p)
 
 
-def characteristic_bands(cfg_wheel, speed_m_per_s: float, span_m: float, p2_hz: float) -> list[tuple[str, float, float]]:
-    """(name, f_lo, f_hi) of the bands the model's own physics defines: the P2 resonance,
-    sleeper passing and its first harmonics, the axle bending mode and the wheel modes."""
+def characteristic_bands(cfg_wheel, speed_m_per_s: float, span_m: float,  # noqa: ANN001
+                         p2_hz: float | None) -> list[tuple[str, float, float]]:
+    """(name, f_lo, f_hi) of the bands the model's own physics defines: the P2 resonance
+    (left out where ``p2_hz`` is None), sleeper passing and its first harmonics, the axle
+    bending mode and the wheel modes."""
     f_sp = speed_m_per_s / span_m
-    out = [("P2", 0.85 * p2_hz, 1.15 * p2_hz)]
+    out = [] if p2_hz is None else [("P2", 0.85 * p2_hz, 1.15 * p2_hz)]
     out += [(f"sleeper passing x{k}", k * f_sp - 2.0, k * f_sp + 2.0) for k in (1, 2, 3)]
     out.append(("axle bending", 0.95 * cfg_wheel.axle_bending_hz, 1.05 * cfg_wheel.axle_bending_hz))
     for m in cfg_wheel.flexible_modes:
