@@ -2,7 +2,9 @@
 library, and the blind check ``vtrack gap-bench``.
 
 Run: ``.venv/bin/python bench/gap.py [--duration 10] [--cases 30] [--seed 1] [--bench-duration 10]``
-(``--cases 0`` skips the blind check). Makes a "measured" recording of ``--duration`` s
+(``--cases 0`` skips the blind check; ``--blind-from F.json`` writes the table of a
+finished ``vtrack gap-bench --out F.json`` instead of running one - a 60-case bench is
+hours on 2 cores and may have been resumed across sessions). Makes a "measured" recording of ``--duration`` s
 with one effect on (sleeper bolts, stiffening 2; roughness seed 4242, its own DAQ noise),
 times the diagnosis command end to end on this machine's cores (a fresh process:
 worker start-up and the numba cache load included), then runs the blind check and
@@ -34,6 +36,8 @@ def main() -> None:
     ap.add_argument("--bench-duration", type=float, default=10.0)
     ap.add_argument("--dask-workers", default="1,2", help="Dask local cluster sizes to time the same diagnosis on "
                     "('' skips; needs dask[distributed], which the test extra installs)")
+    ap.add_argument("--blind-from", default=None, metavar="F.json",
+                    help="the --out file of a finished `vtrack gap-bench` to tabulate instead of running one")
     args = ap.parse_args()
     from bench.benchmarks_md import write_section
     from twin.config import load_config
@@ -56,8 +60,10 @@ def main() -> None:
     lines = [
         "## Gap diagnosis (issue 8)",
         "",
-        f"`.venv/bin/python bench/gap.py --duration {args.duration:g} --cases {args.cases} --seed {args.seed} "
-        f"--bench-duration {args.bench_duration:g}` on {platform.machine()}, {os.cpu_count()} cores "
+        f"`.venv/bin/python bench/gap.py --duration {args.duration:g} "
+        + (f"--blind-from {args.blind_from} " if args.blind_from else
+           f"--cases {args.cases} --seed {args.seed} --bench-duration {args.bench_duration:g} ")
+        + f"--dask-workers {args.dask_workers}` on {platform.machine()}, {os.cpu_count()} cores "
         f"({time.strftime('%Y-%m-%d')}).",
         "",
         f"- `vtrack gap` on a {args.duration:g} s recording, whole library (every candidate against the configured twin), 2 local worker processes: "
@@ -83,20 +89,28 @@ def main() -> None:
         lines.append(f"- The same over a Dask local cluster of {nw} worker process{'es' if nw > 1 else ''} "
                      f"(`--scheduler`): **{wall_d:.0f} s** wall, {gd['twin_runs']} twin runs, the same selection: "
                      f"{'yes' if same else 'NO'}.")
-    if args.cases:
-        out = d / "blind.json"
-        cmd = [*VTRACK, "gap-bench", "--cases", str(args.cases), "--seed", str(args.seed), "--duration",
-               str(args.bench_duration), "--out", str(out), "--json"]
-        t = time.perf_counter()
-        r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
-        if r.returncode != 0:
-            raise SystemExit(r.stderr)
-        s = json.loads(out.read_text())
+    if args.cases or args.blind_from:
+        if args.blind_from:
+            s = json.loads(Path(args.blind_from).read_text())
+            if not s.get("finished"):
+                raise SystemExit(f"{args.blind_from}: an unfinished bench (vtrack gap-bench --resume goes on with it)")
+            n_cases, seed, dur, wall_b = s["cases"], s["seed"], s["duration_s"], s["wall_s"]
+        else:
+            n_cases, seed, dur = args.cases, args.seed, args.bench_duration
+            out = d / "blind.json"
+            cmd = [*VTRACK, "gap-bench", "--cases", str(n_cases), "--seed", str(seed), "--duration",
+                   str(dur), "--out", str(out), "--json"]
+            t = time.perf_counter()
+            r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+            if r.returncode != 0:
+                raise SystemExit(r.stderr)
+            s = json.loads(out.read_text())
+            wall_b = time.perf_counter() - t
         f = lambda x: "n/a" if x is None else f"{100 * x:.0f} %"  # noqa: E731
         lines += [
             "",
-            f"Blind check `vtrack gap-bench --cases {args.cases} --seed {args.seed} --duration {args.bench_duration:g}` "
-            f"({time.perf_counter() - t:.0f} s, baseline {s['baseline']}): all effects right (every effect in the data "
+            f"Blind check `vtrack gap-bench --cases {n_cases} --seed {seed} --duration {dur:g}` "
+            f"({wall_b:.0f} s of cases, baseline {s['baseline']}): all effects right (every effect in the data "
             f"found, none extra) **{f(s['all_effects_right'])}** of the library cases (target >= 90 %; combined "
             f"{f(s['all_effects_right_combined'])}), each effect alone: "
             + ", ".join(f"{n} {f(v)}" for n, v in s["per_effect_alone"].items()) + " (target >= 80 % each); "

@@ -172,3 +172,47 @@ def test_a_few_seeds_variance_floor_is_unbiased():
     floor = np.min(pooled)
     assert floor == pytest.approx(1.0, abs=0.05)  # the median scaled by 2 / chi2.median(2): sigma^2
     assert np.median(lay.unflat(var)["sleeper"]) == pytest.approx(np.log(2), abs=0.03)
+
+
+def test_a_gap_spread_thinly_along_the_response_counts_in_the_band_cells_only():
+    # a damping: 60 band cells each 1.5 sigma off (none near the report's 4), the effect
+    # moves exactly those: 1.5 * sqrt(60) = 11.6 sigma along its response
+    zB, d, za = _case(slice(0, 60), 1.5, slice(0, 60), 1.5)
+    rng = np.random.default_rng(3)
+    noise = np.clip(rng.standard_normal(N), -2.5, 2.5) * 0.8  # no cell reaches 4: a spread gap only
+    zB, za = zB + noise, za + noise
+    bands = np.zeros(N, bool)
+    bands[:120] = True
+    c = _cand("wheel_damping", {"damping_ratio": 0.03})
+    judge([c], [d], zB, za, np.ones(N), np.ones(N, bool), z_gap=4.0, band_cells=bands)
+    assert c.verdict == "explains" and c.spread_z == pytest.approx(np.sum(zB[:60]) / np.sqrt(60))
+    assert c.spread_z > 8 and abs(c.spread_z_after) < 4 and c.share_in_footprint > 0.9
+    # the same cells as sleeper passes (the two halves roll over the same rail): no evidence
+    judge([c], [d], zB, za, np.ones(N), np.ones(N, bool), z_gap=4.0, band_cells=~bands)
+    assert c.verdict == "rejected: it acts nowhere the held-out gap is significant" and c.spread_z == 0.0
+    # without band cells named, the rule is the cell rule alone
+    judge([c], [d], zB, za, np.ones(N), np.ones(N, bool), z_gap=4.0)
+    assert c.verdict.startswith("rejected")
+
+
+def test_noise_along_a_fitted_response_is_no_spread_gap():
+    # the twin's own recording: the held-out gap is noise; a response fitted to the other
+    # half's noise points nowhere in particular in this one
+    rng = np.random.default_rng(8)
+    bands = np.ones(N, bool)
+    hits = 0
+    for _ in range(200):
+        zB = rng.standard_normal(N)
+        d = rng.standard_normal(N) * 1.5
+        c = _cand("fastening_footprint", {"length_factor": 3.0})
+        judge([c], [d], zB, zB - d, np.ones(N), np.ones(N, bool), z_gap=4.0, band_cells=bands)
+        hits += (c.spread_z or 0.0) >= 4.0  # None: a cell of its own reached 4 (the cell rule)
+    assert hits == 0  # P(N(0, 1) >= 4) = 3e-5 a draw
+
+
+def test_a_spread_gap_the_effect_leaves_along_its_response_is_not_explained():
+    zB, d, _ = _case(slice(0, 60), 1.5, slice(0, 60), 1.5)
+    za = zB * 0.9  # hardly moved along the response
+    c = _cand("wheel_damping", {"damping_ratio": 0.03})
+    judge([c], [d], zB, za, np.ones(N), np.ones(N, bool), z_gap=4.0, band_cells=np.ones(N, bool))
+    assert c.verdict.startswith("rejected: it removes") and "along its response" in c.verdict

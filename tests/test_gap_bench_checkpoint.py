@@ -50,6 +50,9 @@ def test_a_checkpoint_of_another_bench_is_refused(tmp_path):
     _checkpoint(f, cfg, [_done_row(cases[0])], seed=SEED + 1)
     with pytest.raises(CheckpointError, match="another bench"):
         run_blind_check(cfg, N, SEED, DUR, workers=1, checkpoint=f, resume=True)
+    _checkpoint(f, cfg, [_done_row(cases[0])], code_sha256="0" * 16)  # diagnosed by other code
+    with pytest.raises(CheckpointError, match="another bench"):
+        run_blind_check(cfg, N, SEED, DUR, workers=1, checkpoint=f, resume=True)
     # the same bench's key but a case that is not its case (its roughness seed edited)
     _checkpoint(f, cfg, [_done_row(cases[0]) | {"roughness_seed": 1}])
     with pytest.raises(CheckpointError, match="case 0 is not this bench's case"):

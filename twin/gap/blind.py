@@ -212,7 +212,27 @@ def _bench_key(cfg: RigConfig, n_cases: int, seed: int, duration_s: float, basel
     import hashlib
 
     conf = hashlib.sha256(json.dumps(dataclasses.asdict(cfg), sort_keys=True, default=str).encode()).hexdigest()[:16]
-    return {"cases": n_cases, "seed": seed, "duration_s": duration_s, "baseline": baseline, "config_sha256": conf}
+    return {"cases": n_cases, "seed": seed, "duration_s": duration_s, "baseline": baseline, "config_sha256": conf,
+            "code_sha256": _code_hash()}
+
+
+def _code_hash() -> str:
+    """A digest of the twin's sources (physics, instruments, recordings, diagnosis): a
+    bench goes on only with the code its first cases were diagnosed with."""
+    import hashlib
+
+    import recordings
+    import sensors
+    import solver_bridge
+    import twin
+
+    h = hashlib.sha256()
+    for pkg in (solver_bridge, sensors, recordings, twin):
+        root = Path(pkg.__file__).parent
+        for f in sorted(root.rglob("*.py")):
+            h.update(str(f.relative_to(root.parent)).encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def _resumed_rows(path: Path, key: dict[str, Any], cases: list[dict[str, Any]]) -> list[dict[str, Any]]:

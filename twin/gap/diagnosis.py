@@ -70,14 +70,23 @@ FOOTPRINT_Z = 1.0
 ACCEPT_SHARE = 0.5
 ACCEPT_RESIDUAL = 0.25
 PARTIAL_SHARE = 0.2
+# A gap spread thinly over many band cells (a damping, a footprint: every cell 1-3 sigma)
+# names no single cell, yet is plain along the effect's own response: the held-out gap
+# projected on the fitted response, in sigmas (a matched filter, N(0, 1) without a gap).
+# It counts in the 1/3-octave band cells only: their halves are different stretches of
+# time, while a sleeper's passes or a ring sector of the two halves roll over the same
+# rail (its roughness, its defects) and are not independent evidence.
 ACCEPT_RULE = (f"An effect counts where its fitted response moves the features by at least {FOOTPRINT_Z:g} held-out "
                f"sigma (its footprint): it explains when, with every selected effect applied, it removes at least "
                f"{100 * ACCEPT_SHARE:.0f} % of the held-out chi-square over the footprint's cells the report names (a "
                f"family-wise {100 * FAMILY_ALPHA:.0f} % over all cells) and "
                f"leaves at most {100 * ACCEPT_RESIDUAL:.0f} % of them significant; it partly explains from "
-               f"{100 * PARTIAL_SHARE:.0f} %; otherwise it is rejected and the gap reported unexplained. A parameter "
-               "at the edge of its prior range is reported as such, and the residual in its footprint is not "
-               "credited to another effect.")
+               f"{100 * PARTIAL_SHARE:.0f} %; otherwise it is rejected and the gap reported unexplained. Where the "
+               "footprint has no such cell, a gap spread over the 1/3-octave band cells counts when the held-out gap "
+               "projected on the fitted response there reaches the same threshold (in sigmas): the effect explains when it "
+               f"removes at least {100 * ACCEPT_SHARE:.0f} % of that projection's square and leaves it below the "
+               "threshold. A parameter at the edge of its prior range is reported as such, and the residual in its "
+               "footprint is not credited to another effect.")
 SURROGATE_S = 4.0  # length of the effect-response runs (s of simulated time)
 GRID = 41  # fit grid per continuous parameter
 FLOOR = {"bands": 0.3, "ring": 5.0, "sleeper": 0.7}  # model-form floor of each feature's band (dB, N, dB)
@@ -281,6 +290,11 @@ class Candidate:
     share_in_footprint: float | None = None
     residual_in_footprint: float | None = None
     footprint_cells: int = 0
+    # where no single cell of the footprint is named: the held-out gap along the fitted
+    # response in the band cells, in sigmas, before and (where it counts) with the
+    # selected effects applied
+    spread_z: float | None = None
+    spread_z_after: float | None = None
     at_edge: list[str] = field(default_factory=list)  # "name at the upper edge of its prior [lo, hi]"
 
     def as_dict(self) -> dict[str, Any]:
@@ -411,20 +425,49 @@ def _edges(e: Effect, params: dict[str, float]) -> list[str]:
     return out
 
 
+def _along(z: NDArray[np.float64], w: NDArray[np.float64]) -> float:
+    """``z`` projected on the unit vector along ``w`` (a matched filter, in sigmas)."""
+    n = float(np.sqrt(np.sum(w**2)))
+    return float(np.sum(z * w) / n) if n > 0 else 0.0
+
+
 def judge(selected: list[Candidate], deltas: list[NDArray[np.float64]], zB: NDArray[np.float64],
           z_after: NDArray[np.float64], sB: NDArray[np.float64], okB: NDArray[np.bool_],
-          z_gap: float = Z_SIGNIFICANT) -> None:
+          z_gap: float = Z_SIGNIFICANT, band_cells: NDArray[np.bool_] | None = None) -> None:
     """Set each selected candidate's verdict by the acceptance rule (ACCEPT_RULE), in
     the order they were selected; ``deltas``: each one's fitted response (flat),
     ``zB`` / ``z_after``: the held-out gap in sigmas before / with all of them applied;
     ``z_gap``: the |z| of a cell the report names (an effect explains only a gap the
-    report would name: :func:`report_threshold`)."""
+    report would name: :func:`report_threshold`); ``band_cells``: the 1/3-octave band
+    cells, where a gap spread along the footprint may count (None: none)."""
     spent = np.zeros(zB.size, bool)  # footprints of effects fitted at their prior's edge
     for c, d in zip(selected, deltas):
         c.at_edge = _edges(LIBRARY[c.name], c.params)
         fp = okB & (np.abs(np.nan_to_num(d)) >= FOOTPRINT_Z * np.where(okB, sB, np.inf))
         sig = fp & (np.abs(zB) > z_gap) & ~spent
         c.footprint_cells = int(np.sum(fp))
+        c.spread_z = c.spread_z_after = None
+        if not sig.any() and band_cells is not None:
+            # every band cell it moves, weighted by how far (a matched filter needs no footprint cut)
+            fb = okB & band_cells & ~spent
+            w = np.where(fb, np.nan_to_num(d) / np.where(okB, sB, np.inf), 0.0)
+            t = _along(np.where(fb, zB, 0.0), w)
+            c.spread_z = t  # said even where it falls short: the evidence the verdict weighed
+            if t >= z_gap:
+                ta = _along(np.where(fb, z_after, 0.0), w)
+                c.spread_z_after = ta
+                if c.at_edge:
+                    spent |= fp
+                share = float(1.0 - max(ta, 0.0) ** 2 / t**2)
+                c.share_in_footprint, c.residual_in_footprint = share, float(abs(ta) >= z_gap)
+                if share >= ACCEPT_SHARE and abs(ta) < z_gap:
+                    c.verdict = "explains"
+                elif share >= PARTIAL_SHARE:
+                    c.verdict = "partly explains"
+                else:
+                    c.verdict = (f"rejected: it removes {100 * share:.0f} % of the held-out gap along its response "
+                                 f"(needs {100 * PARTIAL_SHARE:.0f} %)")
+                continue
         if not sig.any():
             shadowed = (fp & spent & (np.abs(zB) > z_gap)).any()
             c.verdict = ("rejected: it acts only where an effect at its prior's edge left a residual" if shadowed
@@ -669,7 +712,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         rejected: list[Candidate] = []
         n_verify = 1 if selected and verify else 0
         while selected:  # judge; drop the rejected and verify the rest again (each pass drops one at least)
-            judge(selected, deltas_of(selected), zB, z_after, sB, okB, z_rep)
+            judge(selected, deltas_of(selected), zB, z_after, sB, okB, z_rep, band_cells=grp == 0)
             bad = [c for c in selected if c.verdict.startswith("rejected")]
             if not bad:
                 break
@@ -695,6 +738,15 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         za = zB if z_after is None else z_after
         unexplained = _describe_cells(layout, okB & (np.abs(za) > z_rep), za)
         where = _describe_cells(layout, okB & (np.abs(zB) > z_rep), zB)
+        for c in selected:  # a gap no single cell shows, plain along an accepted effect's response
+            if c.spread_z_after is not None and c.verdict in ("explains", "partly explains"):
+                d = np.nan_to_num(responses[c.name].at(c.params))
+                # the band cells that carry most of the projection (its weight |d| / s at 0.5 sigma)
+                fb = okB & (grp == 0) & (np.abs(d) >= 0.5 * np.where(okB, sB, np.inf))
+                cells = _describe_cells(layout, fb, zB)
+                where.append(f"a gap spread thinly over {len(cells)} band range(s) ({'; '.join(cells[:3])}"
+                             f"{' ...' if len(cells) > 3 else ''}): {c.spread_z:.1f} sigma along {c.name}'s response, "
+                             f"no single cell beyond |z| {z_rep:.1f}")
         charac = _characteristic(cfg, measured, rec0, rec_after)
         timing["total_s"] = time.perf_counter() - t_all
         return Diagnosis(layout, selected, ranking, zB, z_after, y_all - mu, gap_after, shrink, by_ch, unexplained,
