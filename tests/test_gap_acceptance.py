@@ -216,3 +216,29 @@ def test_a_spread_gap_the_effect_leaves_along_its_response_is_not_explained():
     c = _cand("wheel_damping", {"damping_ratio": 0.03})
     judge([c], [d], zB, za, np.ones(N), np.ones(N, bool), z_gap=4.0, band_cells=np.ones(N, bool))
     assert c.verdict.startswith("rejected: it removes") and "along its response" in c.verdict
+
+
+def test_a_local_defect_does_not_explain_a_gap_the_ring_has_at_every_joint():
+    # four joints, two sleeper cells each, all 6 sigma off; a missing clip at the first
+    # joint removes its two cells and leaves the other six
+    sleeper = np.zeros(N, bool)
+    sleeper[100:] = True
+    joints = np.array([120, 121, 145, 146, 170, 171, 195, 196])
+    zB = np.zeros(N)
+    zB[joints] = 6.0
+    d = np.zeros(N)
+    d[[120, 121]] = 6.0
+    za = zB - d
+    c = _cand("missing_clip", {"sleeper": 21.0})
+    judge([c], [d], zB, za, np.ones(N), np.ones(N, bool), z_gap=4.0, sleeper_cells=sleeper)
+    assert c.verdict == "rejected: the same kind of gap stays at 6 sleeper cells elsewhere on the ring - not one local defect"
+    # a clip lost at one sleeper alone: explained
+    zB[joints[2:]] = 0.0
+    za = zB - d
+    judge([c], [d], zB, za, np.ones(N), np.ones(N, bool), z_gap=4.0, sleeper_cells=sleeper)
+    assert c.verdict == "explains"
+    # a non-local effect is not held to it
+    zB[joints[2:]] = 6.0
+    c2 = _cand("guiding_block_mass", {"extra_mass_kg": 8.0})
+    judge([c2], [d], zB, zB - d, np.ones(N), np.ones(N, bool), z_gap=4.0, sleeper_cells=sleeper)
+    assert c2.verdict == "explains"

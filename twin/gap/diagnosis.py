@@ -85,7 +85,9 @@ ACCEPT_RULE = (f"An effect counts where its fitted response moves the features b
                "footprint has no such cell, a gap spread over the 1/3-octave band cells counts when the held-out gap "
                "projected on the fitted response there reaches the same threshold (in sigmas): the effect explains when it "
                f"removes at least {100 * ACCEPT_SHARE:.0f} % of that projection's square and leaves it below the "
-               "threshold. A parameter at the edge of its prior range is reported as such, and the residual in its "
+               "threshold. A local effect (one sleeper) is rejected when, with it applied, as many sleeper cells "
+               "elsewhere on the ring still leave the band as it explained at its own (a gap the ring has "
+               "throughout, such as at every joint). A parameter at the edge of its prior range is reported as such, and the residual in its "
                "footprint is not credited to another effect.")
 SURROGATE_S = 4.0  # length of the effect-response runs (s of simulated time)
 GRID = 41  # fit grid per continuous parameter
@@ -433,13 +435,16 @@ def _along(z: NDArray[np.float64], w: NDArray[np.float64]) -> float:
 
 def judge(selected: list[Candidate], deltas: list[NDArray[np.float64]], zB: NDArray[np.float64],
           z_after: NDArray[np.float64], sB: NDArray[np.float64], okB: NDArray[np.bool_],
-          z_gap: float = Z_SIGNIFICANT, band_cells: NDArray[np.bool_] | None = None) -> None:
+          z_gap: float = Z_SIGNIFICANT, band_cells: NDArray[np.bool_] | None = None,
+          sleeper_cells: NDArray[np.bool_] | None = None) -> None:
     """Set each selected candidate's verdict by the acceptance rule (ACCEPT_RULE), in
     the order they were selected; ``deltas``: each one's fitted response (flat),
     ``zB`` / ``z_after``: the held-out gap in sigmas before / with all of them applied;
     ``z_gap``: the |z| of a cell the report names (an effect explains only a gap the
     report would name: :func:`report_threshold`); ``band_cells``: the 1/3-octave band
-    cells, where a gap spread along the footprint may count (None: none)."""
+    cells, where a gap spread along the footprint may count (None: none); ``sleeper_cells``:
+    the sleeper-by-sleeper cells, where a local effect must leave no gap of its kind
+    elsewhere (None: not checked)."""
     spent = np.zeros(zB.size, bool)  # footprints of effects fitted at their prior's edge
     for c, d in zip(selected, deltas):
         c.at_edge = _edges(LIBRARY[c.name], c.params)
@@ -481,6 +486,14 @@ def judge(selected: list[Candidate], deltas: list[NDArray[np.float64]], zB: NDAr
         share = float(1.0 - loss(z_after[sig]) / loss(zB[sig]))
         resid = float(np.mean(np.abs(z_after[sig]) > z_gap))
         c.share_in_footprint, c.residual_in_footprint = share, resid
+        if sleeper_cells is not None and LIBRARY[c.name].local:
+            # one local defect explains a local gap: the same kind of gap left at as many
+            # other sleepers (every rail joint, say) is something the ring has throughout
+            alike = okB & sleeper_cells & ~fp & (np.abs(z_after) > z_gap)
+            if int(np.sum(alike)) >= max(2, int(np.sum(sig))):
+                c.verdict = (f"rejected: the same kind of gap stays at {int(np.sum(alike))} sleeper cells elsewhere on "
+                             "the ring - not one local defect")
+                continue
         if share >= ACCEPT_SHARE and resid <= ACCEPT_RESIDUAL:
             c.verdict = "explains"
         elif share >= PARTIAL_SHARE:
@@ -712,7 +725,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         rejected: list[Candidate] = []
         n_verify = 1 if selected and verify else 0
         while selected:  # judge; drop the rejected and verify the rest again (each pass drops one at least)
-            judge(selected, deltas_of(selected), zB, z_after, sB, okB, z_rep, band_cells=grp == 0)
+            judge(selected, deltas_of(selected), zB, z_after, sB, okB, z_rep, band_cells=grp == 0, sleeper_cells=grp == 2)
             bad = [c for c in selected if c.verdict.startswith("rejected")]
             if not bad:
                 break
