@@ -174,7 +174,7 @@ def test_a_few_seeds_variance_floor_is_unbiased():
     assert np.median(lay.unflat(var)["sleeper"]) == pytest.approx(np.log(2), abs=0.03)
 
 
-def test_a_gap_spread_thinly_along_the_response_counts_in_the_band_cells_only():
+def test_a_gap_spread_thinly_along_the_response_counts_where_its_halves_are_independent():
     # a damping: 60 band cells each 1.5 sigma off (none near the report's 4), the effect
     # moves exactly those: 1.5 * sqrt(60) = 11.6 sigma along its response
     zB, d, za = _case(slice(0, 60), 1.5, slice(0, 60), 1.5)
@@ -187,9 +187,16 @@ def test_a_gap_spread_thinly_along_the_response_counts_in_the_band_cells_only():
     judge([c], [d], zB, za, np.ones(N), np.ones(N, bool), z_gap=4.0, band_cells=bands)
     assert c.verdict == "explains" and c.spread_z == pytest.approx(np.sum(zB[:60]) / np.sqrt(60))
     assert c.spread_z > 8 and abs(c.spread_z_after) < 4 and c.share_in_footprint > 0.9
-    # the same cells as sleeper passes (the two halves roll over the same rail): no evidence
+    # the same cells as sleeper passes: evidence for an effect the same all round the ring,
+    # none for a local one (sited where the fit half's rail was rough, the held-out half
+    # rolls over the same spot)
     judge([c], [d], zB, za, np.ones(N), np.ones(N, bool), z_gap=4.0, band_cells=~bands)
     assert c.verdict == "rejected: it acts nowhere the held-out gap is significant" and c.spread_z == 0.0
+    judge([c], [d], zB, za, np.ones(N), np.ones(N, bool), z_gap=4.0, band_cells=~bands, sleeper_cells=bands)
+    assert c.verdict == "explains" and c.spread_z > 8
+    loc = _cand("lost_pad_support", {"sleeper": 12.0})
+    judge([loc], [d], zB, za, np.ones(N), np.ones(N, bool), z_gap=4.0, band_cells=~bands, sleeper_cells=bands)
+    assert loc.verdict == "rejected: it acts nowhere the held-out gap is significant" and loc.spread_z == 0.0
     # without band cells named, the rule is the cell rule alone
     judge([c], [d], zB, za, np.ones(N), np.ones(N, bool), z_gap=4.0)
     assert c.verdict.startswith("rejected")

@@ -73,17 +73,19 @@ PARTIAL_SHARE = 0.2
 # A gap spread thinly over many band cells (a damping, a footprint: every cell 1-3 sigma)
 # names no single cell, yet is plain along the effect's own response: the held-out gap
 # projected on the fitted response, in sigmas (a matched filter, N(0, 1) without a gap).
-# It counts in the 1/3-octave band cells only: their halves are different stretches of
-# time, while a sleeper's passes or a ring sector of the two halves roll over the same
-# rail (its roughness, its defects) and are not independent evidence.
+# It counts in the 1/3-octave band cells (the halves are different stretches of time),
+# and in the sleeper and ring cells only for an effect the same all round the ring: a
+# sleeper's passes in the two halves roll over the same rail (its roughness), so a local
+# effect sited where the fit half's rail was rough finds the same rough spot held out.
 ACCEPT_RULE = (f"An effect counts where its fitted response moves the features by at least {FOOTPRINT_Z:g} held-out "
                f"sigma (its footprint): it explains when, with every selected effect applied, it removes at least "
                f"{100 * ACCEPT_SHARE:.0f} % of the held-out chi-square over the footprint's cells the report names (a "
                f"family-wise {100 * FAMILY_ALPHA:.0f} % over all cells) and "
                f"leaves at most {100 * ACCEPT_RESIDUAL:.0f} % of them significant; it partly explains from "
                f"{100 * PARTIAL_SHARE:.0f} %; otherwise it is rejected and the gap reported unexplained. Where the "
-               "footprint has no such cell, a gap spread over the 1/3-octave band cells counts when the held-out gap "
-               "projected on the fitted response there reaches the same threshold (in sigmas): the effect explains when it "
+               "footprint has no such cell, a gap spread thinly counts when the held-out gap projected on the fitted "
+               "response reaches the same threshold (in sigmas), over the 1/3-octave band cells, and for an effect "
+               "the same all round the ring over its sleeper and ring cells too: the effect explains when it "
                f"removes at least {100 * ACCEPT_SHARE:.0f} % of that projection's square and leaves it below the "
                "threshold. A local effect (one sleeper) is rejected when, with it applied, as many sleeper cells "
                "elsewhere on the ring still leave the band as it explained at its own (a gap the ring has "
@@ -433,10 +435,22 @@ def _along(z: NDArray[np.float64], w: NDArray[np.float64]) -> float:
     return float(np.sum(z * w) / n) if n > 0 else 0.0
 
 
+def _spread_cells(e: Effect, band_cells: NDArray[np.bool_], sleeper_cells: NDArray[np.bool_] | None,
+                  ring_cells: NDArray[np.bool_] | None) -> NDArray[np.bool_]:
+    """Where a gap spread along ``e``'s response counts: the band cells, and for an effect
+    that is the same all round the ring its sleeper and ring cells too."""
+    out = band_cells.copy()
+    if not e.local:
+        for m in (sleeper_cells, ring_cells):
+            if m is not None:
+                out |= m
+    return out
+
+
 def judge(selected: list[Candidate], deltas: list[NDArray[np.float64]], zB: NDArray[np.float64],
           z_after: NDArray[np.float64], sB: NDArray[np.float64], okB: NDArray[np.bool_],
           z_gap: float = Z_SIGNIFICANT, band_cells: NDArray[np.bool_] | None = None,
-          sleeper_cells: NDArray[np.bool_] | None = None) -> None:
+          sleeper_cells: NDArray[np.bool_] | None = None, ring_cells: NDArray[np.bool_] | None = None) -> None:
     """Set each selected candidate's verdict by the acceptance rule (ACCEPT_RULE), in
     the order they were selected; ``deltas``: each one's fitted response (flat),
     ``zB`` / ``z_after``: the held-out gap in sigmas before / with all of them applied;
@@ -444,7 +458,9 @@ def judge(selected: list[Candidate], deltas: list[NDArray[np.float64]], zB: NDAr
     report would name: :func:`report_threshold`); ``band_cells``: the 1/3-octave band
     cells, where a gap spread along the footprint may count (None: none); ``sleeper_cells``:
     the sleeper-by-sleeper cells, where a local effect must leave no gap of its kind
-    elsewhere (None: not checked)."""
+    elsewhere (None: not checked); ``ring_cells``: the ring sectors. The sleeper and ring
+    cells count in the spread for an effect the same all round the ring, not for a local
+    one (whose site was chosen where the fit half's rail was rough)."""
     spent = np.zeros(zB.size, bool)  # footprints of effects fitted at their prior's edge
     for c, d in zip(selected, deltas):
         c.at_edge = _edges(LIBRARY[c.name], c.params)
@@ -453,8 +469,8 @@ def judge(selected: list[Candidate], deltas: list[NDArray[np.float64]], zB: NDAr
         c.footprint_cells = int(np.sum(fp))
         c.spread_z = c.spread_z_after = None
         if not sig.any() and band_cells is not None:
-            # every band cell it moves, weighted by how far (a matched filter needs no footprint cut)
-            fb = okB & band_cells & ~spent
+            # every cell it moves, weighted by how far (a matched filter needs no footprint cut)
+            fb = okB & _spread_cells(LIBRARY[c.name], band_cells, sleeper_cells, ring_cells) & ~spent
             w = np.where(fb, np.nan_to_num(d) / np.where(okB, sB, np.inf), 0.0)
             t = _along(np.where(fb, zB, 0.0), w)
             c.spread_z = t  # said even where it falls short: the evidence the verdict weighed
@@ -725,7 +741,8 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         rejected: list[Candidate] = []
         n_verify = 1 if selected and verify else 0
         while selected:  # judge; drop the rejected and verify the rest again (each pass drops one at least)
-            judge(selected, deltas_of(selected), zB, z_after, sB, okB, z_rep, band_cells=grp == 0, sleeper_cells=grp == 2)
+            judge(selected, deltas_of(selected), zB, z_after, sB, okB, z_rep, band_cells=grp == 0, sleeper_cells=grp == 2,
+                  ring_cells=grp == 1)
             bad = [c for c in selected if c.verdict.startswith("rejected")]
             if not bad:
                 break
@@ -755,7 +772,8 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
             if c.spread_z_after is not None and c.verdict in ("explains", "partly explains"):
                 d = np.nan_to_num(responses[c.name].at(c.params))
                 # the band cells that carry most of the projection (its weight |d| / s at 0.5 sigma)
-                fb = okB & (grp == 0) & (np.abs(d) >= 0.5 * np.where(okB, sB, np.inf))
+                fb = okB & _spread_cells(LIBRARY[c.name], grp == 0, grp == 2, grp == 1) & \
+                    (np.abs(d) >= 0.5 * np.where(okB, sB, np.inf))
                 cells = _describe_cells(layout, fb, zB)
                 where.append(f"a gap spread thinly over {len(cells)} band range(s) ({'; '.join(cells[:3])}"
                              f"{' ...' if len(cells) > 3 else ''}): {c.spread_z:.1f} sigma along {c.name}'s response, "
