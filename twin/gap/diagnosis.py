@@ -481,13 +481,7 @@ def judge(selected: list[Candidate], deltas: list[NDArray[np.float64]], zB: NDAr
                     spent |= fp
                 share = float(1.0 - max(ta, 0.0) ** 2 / t**2)
                 c.share_in_footprint, c.residual_in_footprint = share, float(abs(ta) >= z_gap)
-                if share >= ACCEPT_SHARE and abs(ta) < z_gap:
-                    c.verdict = "explains"
-                elif share >= PARTIAL_SHARE:
-                    c.verdict = "partly explains"
-                else:
-                    c.verdict = (f"rejected: it removes {100 * share:.0f} % of the held-out gap along its response "
-                                 f"(needs {100 * PARTIAL_SHARE:.0f} %)")
+                c.verdict = _verdict(share, c.residual_in_footprint, "along its response")
                 continue
         if not sig.any():
             shadowed = (fp & spent & (np.abs(zB) > z_gap)).any()
@@ -510,13 +504,17 @@ def judge(selected: list[Candidate], deltas: list[NDArray[np.float64]], zB: NDAr
                 c.verdict = (f"rejected: the same kind of gap stays at {int(np.sum(alike))} sleeper cells elsewhere on "
                              "the ring - not one local defect")
                 continue
-        if share >= ACCEPT_SHARE and resid <= ACCEPT_RESIDUAL:
-            c.verdict = "explains"
-        elif share >= PARTIAL_SHARE:
-            c.verdict = "partly explains"
-        else:
-            c.verdict = (f"rejected: it removes {100 * share:.0f} % of the held-out gap where it acts "
-                         f"(needs {100 * PARTIAL_SHARE:.0f} %)")
+        c.verdict = _verdict(share, resid, "where it acts")
+
+
+def _verdict(share: float, residual: float, where: str) -> str:
+    """The rule's verdict from the share of the held-out gap removed and the share of it
+    left significant (``where``: the gap it was judged on, for the rejection's text)."""
+    if share >= ACCEPT_SHARE and residual <= ACCEPT_RESIDUAL:
+        return "explains"
+    if share >= PARTIAL_SHARE:
+        return "partly explains"
+    return f"rejected: it removes {100 * share:.0f} % of the held-out gap {where} (needs {100 * PARTIAL_SHARE:.0f} %)"
 
 
 def statement(selected: list[Candidate], unexplained: list[str], where: list[str]) -> str:
