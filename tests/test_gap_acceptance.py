@@ -249,3 +249,41 @@ def test_a_local_defect_does_not_explain_a_gap_the_ring_has_at_every_joint():
     c2 = _cand("guiding_block_mass", {"extra_mass_kg": 8.0})
     judge([c2], [d], zB, zB - d, np.ones(N), np.ones(N, bool), z_gap=4.0, sleeper_cells=sleeper)
     assert c2.verdict == "explains"
+
+
+class _Runs:
+    """What _submit_local asks of the run pool: the twin runs it submits, not run."""
+
+    def __init__(self):
+        self.submitted = []
+
+    def submit(self, effects, duration_s, seed):
+        self.submitted.append(effects)
+        return len(self.submitted) - 1
+
+
+@pytest.mark.parametrize("name", ["lost_pad_support", "missing_clip"])
+def test_a_local_defect_is_always_tried_at_the_rail_sensors_sleeper(name):
+    # the fit half's sleeper-by-sleeper force points at two other sleepers (a rough
+    # stretch of rail): the sensor's own sleeper is still tried - its pass-by windows see
+    # a defect there that a 10 s record's sleeper passes may not (measured: a lost pad at
+    # sleeper 75 sited at 53 without it, "partly explained" by another effect; with it,
+    # found at 75 and explains)
+    from solver_bridge.effects import LIBRARY
+    from twin.config import load_config
+    from twin.gap.diagnosis import N_SLEEPER_BANDS, Layout, _submit_local
+
+    cfg = load_config(None)
+    lay = cfg.track.layout
+    layout = Layout(["wheel1/dynamometer/Z", "track/s075/rail/Z"], ["wheel1/dynamometer/Z"], lay.n_sleepers)
+    z = np.zeros(sum(layout.sizes.values()))
+    sl = layout.unflat(z)["sleeper"].reshape(N_SLEEPER_BANDS, -1)  # a view on z
+    sl[:, 29] = sl[:, 46] = 6.0  # sleepers 30 and 47: both clipped, both allowed sites
+    runs = _Runs()
+    cand, keys = _submit_local(LIBRARY[name], layout, z, cfg, runs, 2.0)
+    assert cand[:2] == [30, 47] and cand[2:] == [lay.sensor_sleeper]
+    assert [e[name]["sleeper"] for e in runs.submitted] == [30.0, 47.0, 75.0]
+    # where the strongest local gap is the sensor's sleeper, it is not tried twice
+    sl[:, 74] = 9.0
+    cand, _ = _submit_local(LIBRARY[name], layout, z, cfg, _Runs(), 2.0)
+    assert sorted(cand) == sorted(set(cand)) and lay.sensor_sleeper in cand and len(cand) == 2

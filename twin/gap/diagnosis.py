@@ -828,8 +828,9 @@ LOCAL_CANDIDATES = 2  # sites of a local effect run, the strongest local gaps fi
 
 def _submit_local(e: Effect, layout: Layout, zA, cfg: RigConfig, runs: Runs, Ds: float):  # noqa: ANN001, ANN202
     """Localise first (the sites whose sleeper-pass features leave the band in the fit
-    half), then submit runs of the effect at the best sites: at its second parameter's
-    knots where it has one (a dip's depth), else as it is (a clip or a pad lost)."""
+    half, and the rail sensor's sleeper), then submit runs of the effect at those sites:
+    at its second parameter's knots where it has one (a dip's depth), else as it is (a
+    clip or a pad lost)."""
     u = layout.unflat(np.abs(zA))
     zs = np.nan_to_num(u["sleeper"]).reshape(N_SLEEPER_BANDS, -1).sum(axis=0)
     n = zs.size
@@ -843,6 +844,13 @@ def _submit_local(e: Effect, layout: Layout, zA, cfg: RigConfig, runs: Runs, Ds:
     else:
         score = local[sites]
     cand = [int(sites[i]) + 1 for i in np.argsort(-score, kind="stable")[:LOCAL_CANDIDATES]]
+    # and always the sleeper the rail sensor sits on: its pass-by windows see a local cause
+    # there directly, where a short record's sleeper-by-sleeper force may not (10 s, a lost
+    # pad at sleeper 75: sited at 53 and "partly explained" by another effect without it;
+    # found at 75 with it, held-out score 226)
+    sensor = int(cfg.track.layout.sensor_sleeper)
+    if sensor - 1 in sites and sensor not in cand:
+        cand.append(sensor)
     sp = e.parameters[0].name
     extra = e.parameters[1:]
     keys = []
@@ -875,7 +883,8 @@ def _local_response(e: Effect, layout: Layout, runs: Runs, base0_s, cand: list[i
             for x, d in zip(xs, _interp_delta(xk, dk, xs)):
                 grid.append({sp: float(site), q.name: float(x)})
                 dl.append(d)
-    return Response(e, grid, np.stack(dl), f"sites from the local gap: sleepers {', '.join(map(str, cand))}")
+    return Response(e, grid, np.stack(dl),
+                    f"sites from the local gap and the rail sensor's sleeper: sleepers {', '.join(map(str, cand))}")
 
 
 def _characteristic(cfg: RigConfig, measured: Record, twin: Record, after: Record | None) -> list[dict[str, Any]]:
