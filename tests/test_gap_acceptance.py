@@ -280,7 +280,7 @@ def test_a_local_defect_is_always_tried_at_the_rail_sensors_sleeper(name):
     sl = layout.unflat(z)["sleeper"].reshape(N_SLEEPER_BANDS, -1)  # a view on z
     sl[:, 29] = sl[:, 46] = 6.0  # sleepers 30 and 47: both clipped, both allowed sites
     runs = _Runs()
-    cand, keys = _submit_local(LIBRARY[name], layout, z, cfg, runs, 2.0)
+    cand, _ = _submit_local(LIBRARY[name], layout, z, cfg, runs, 2.0)
     assert cand[:2] == [30, 47] and cand[2:] == [lay.sensor_sleeper]
     assert [e[name]["sleeper"] for e in runs.submitted] == [30.0, 47.0, 75.0]
     # where the strongest local gap is the sensor's sleeper, it is not tried twice

@@ -738,9 +738,10 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         z_rep = report_threshold(int(np.sum(okB)))
         rejected: list[Candidate] = []
         n_verify = 1 if selected and verify else 0
+        band_cells, ring_cells, sleeper_cells = grp == 0, grp == 1, grp == 2
         while selected:  # judge; drop the rejected and verify the rest again (each pass drops one at least)
-            judge(selected, deltas_of(selected), zB, z_after, sB, okB, z_rep, band_cells=grp == 0, sleeper_cells=grp == 2,
-                  ring_cells=grp == 1)
+            judge(selected, deltas_of(selected), zB, z_after, sB, okB, z_rep, band_cells=band_cells,
+                  sleeper_cells=sleeper_cells, ring_cells=ring_cells)
             bad = [c for c in selected if c.verdict.startswith("rejected")]
             if not bad:
                 break
@@ -769,11 +770,11 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         for c in selected:  # a gap no single cell shows, plain along an accepted effect's response
             if c.spread_z_after is not None and c.verdict in ("explains", "partly explains"):
                 d = np.nan_to_num(responses[c.name].at(c.params))
-                # the band cells that carry most of the projection (its weight |d| / s at 0.5 sigma)
-                fb = okB & _spread_cells(LIBRARY[c.name], grp == 0, grp == 2, grp == 1) & \
+                # the cells that carry most of the projection judge weighed (weight |d| / s at 0.5 sigma)
+                fb = okB & _spread_cells(LIBRARY[c.name], band_cells, sleeper_cells, ring_cells) & \
                     (np.abs(d) >= 0.5 * np.where(okB, sB, np.inf))
                 cells = _describe_cells(layout, fb, zB)
-                where.append(f"a gap spread thinly over {len(cells)} band range(s) ({'; '.join(cells[:3])}"
+                where.append(f"a gap spread thinly over {len(cells)} range(s) ({'; '.join(cells[:3])}"
                              f"{' ...' if len(cells) > 3 else ''}): {c.spread_z:.1f} sigma along {c.name}'s response, "
                              f"no single cell beyond |z| {z_rep:.1f}")
         charac = _characteristic(cfg, measured, rec0, rec_after)
