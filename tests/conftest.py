@@ -32,9 +32,14 @@ def _session_cache(tmp_path_factory):
     return tmp_path_factory.mktemp("vtrack-cache")
 
 
-@pytest.fixture(autouse=True)
-def _isolated_cache(_session_cache, monkeypatch):
-    monkeypatch.setenv("VTRACK_CACHE", str(_session_cache))
+@pytest.fixture(scope="session", autouse=True)
+def _isolated_cache(_session_cache):
+    # session-wide and first: a module fixture that starts `vtrack run` or simulates is set
+    # up before any function-scoped fixture, and would otherwise build (or read) the
+    # user's own cache - on a fresh machine a second cold basis build of a minute
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("VTRACK_CACHE", str(_session_cache))
+        yield
 
 
 @pytest.fixture(scope="session")

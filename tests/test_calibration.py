@@ -68,6 +68,7 @@ def test_pairing_keeps_frequency_order():
     assert [pk.f_hz for pk, _ in m] == [590, 700]
 
 
+@pytest.mark.slow
 def test_calibration_recovers_a_known_pad_stiffness():
     """Synthetic measurement: the model with the pads 15% stiffer. Fitting the pad
     stiffness alone from the default must recover it (a local fit: the start lies within
@@ -82,7 +83,7 @@ def test_calibration_recovers_a_known_pad_stiffness():
     assert abs(res.rows()[0]["error_pct"]) < 0.5
 
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_calibration_from_published_parameters_reaches_targets():
     from conftest import REFERENCE
 

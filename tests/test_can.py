@@ -144,6 +144,7 @@ def test_injected_faults_are_seen_by_the_receiver_and_in_the_log(netns, source, 
     assert sum(1 for f in logged if not f.is_error_frame) == sent["frames"]
 
 
+@pytest.mark.slow
 def test_live_source_sends_the_frames_of_the_running_twin(netns, tmp_path, _session_cache):
     """`vtrack can --source live` against a real `vtrack run` (hub, solver process, zenoh),
     all inside the namespace: a receiving process decodes the frames, and they are the

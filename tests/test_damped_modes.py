@@ -5,6 +5,7 @@ above the basis's top - close to the full model's direct solve at the rail head.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from scipy.signal import find_peaks
 
 from solver_bridge.damped_modes import DampedModes, damped_modes, damped_receptance
@@ -76,6 +77,7 @@ def _kernel_receptance(run, load_shape: np.ndarray, read_shape: np.ndarray, d: i
     return a / -(2 * np.pi * f) ** 2
 
 
+@pytest.mark.slow
 def test_the_rolling_kernels_damped_track_matches_the_direct_solve_at_the_rail_head():
     """With ``coupled_damping`` the rolling kernel steps the damped modes, and the modes
     above 12 kHz sit at the contact as a static compliance: its point receptance at the

@@ -387,7 +387,7 @@ def test_what_the_readme_and_the_report_cite_is_in_the_repository():
 
 # --- the newcomer walk: every command of the README's table, in order -----------------------
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_the_newcomer_walk_through_the_readme_table(tmp_path, _session_cache):
     """Every command of the README's table with small inputs, in sequence, as a newcomer
     follows the README: each exits 0 with its documented outputs. Slow (several minutes:

@@ -73,6 +73,7 @@ def test_library_covers_the_brief_items():
             e.check({p.name: p.hi * 10 + 1 for p in e.parameters})
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, theta, changed, band", [
     ("dynamometer_inertia", {"mass_kg": 6.0}, "/dynamometer/", (1500.0, 10000.0)),
     ("axle_box_isolation", {"frequency_hz": 300.0}, "/axlebox/", (1000.0, 10000.0)),
@@ -89,6 +90,7 @@ def test_sensor_effects_change_their_own_channels_only(cfg, base, name, theta, c
         assert np.nanmax(np.abs(d["ring"][ring_off])) == 0.0
 
 
+@pytest.mark.slow
 def test_dynamometer_inertia_is_the_transmissibility_of_the_wheel_mass(cfg, base):
     m = cfg.wheel.wheel_mass_kg  # the rig's own case: the wheel and stub axle below the sensor
     d, chans, _ = _delta(cfg, base, "dynamometer_inertia", {"mass_kg": m})
@@ -103,6 +105,7 @@ def test_dynamometer_inertia_is_the_transmissibility_of_the_wheel_mass(cfg, base
     assert np.nanmean(dz[_bands(3000, 10000)]) < -10.0
 
 
+@pytest.mark.slow
 def test_sleeper_bolts_act_at_the_full_track_resonance(cfg, base):
     d, chans, _ = _delta(cfg, base, "sleeper_bolts", {"stiffening": 4.0})
     rz = d["bands"][chans.index("track/s075/rail/Z")]
@@ -112,6 +115,7 @@ def test_sleeper_bolts_act_at_the_full_track_resonance(cfg, base):
     assert np.nanmedian(np.abs(fz[_bands(3000, 10000)])) < 1.0
 
 
+@pytest.mark.slow
 def test_out_of_round_ring_moves_the_lateral_force_along_the_ring(cfg, base):
     d, chans, ring = _delta(cfg, base, "ring_out_of_round", {"amplitude_mrad": 4.0, "phase_rad": 0.0})
     fy = d["ring"][ring.index("wheel1/dynamometer/Y")]
@@ -120,6 +124,7 @@ def test_out_of_round_ring_moves_the_lateral_force_along_the_ring(cfg, base):
     assert np.nanmax(np.abs(d["bands"][np.ix_(dyn, _bands(500, 10000))])) < 1.0  # not a dynamic effect
 
 
+@pytest.mark.slow
 def test_wheel_damping_lowers_the_wheel_modes_only(cfg, base):
     d, chans, _ = _delta(cfg, base, "wheel_damping", {"damping_ratio": 0.08})
     fy = d["bands"][chans.index("wheel1/dynamometer/Y")]
@@ -127,6 +132,7 @@ def test_wheel_damping_lowers_the_wheel_modes_only(cfg, base):
     assert np.nanmax(np.abs(fy[_bands(100, 800)])) < 0.5
 
 
+@pytest.mark.slow
 def test_missing_clip_is_local(cfg, base):
     # a clipped sleeper wheel 2 (starting at sleeper 51) passes within the run
     s = next(c for c in cfg.track.layout.clipped_sleepers if c >= 60)
@@ -137,6 +143,7 @@ def test_missing_clip_is_local(cfg, base):
     assert near > 2.0 and far < 0.5 * near
 
 
+@pytest.mark.slow
 def test_guiding_block_mass_lowers_p2(cfg, base):
     d, chans, _ = _delta(cfg, base, "guiding_block_mass", {"extra_mass_kg": 15.0})
     fz = d["bands"][chans.index("wheel1/dynamometer/Z")]
@@ -144,6 +151,7 @@ def test_guiding_block_mass_lowers_p2(cfg, base):
     assert np.nanmax(np.abs(fz[_bands(3000, 10000)])) < 1.0
 
 
+@pytest.mark.slow
 def test_railpad_frequency_dependence_acts_above_the_fastening_resonance(cfg, base):
     d, chans, _ = _delta(cfg, base, "railpad_frequency_dependence", {"exponent": 0.15})
     rz = d["bands"][chans.index("track/s075/rail/Z")]
@@ -152,18 +160,21 @@ def test_railpad_frequency_dependence_acts_above_the_fastening_resonance(cfg, ba
     assert np.nanmax(np.abs(fz[_bands(100, 250)])) < 0.5
 
 
+@pytest.mark.slow
 def test_frequency_dependent_damping_damps_low_and_sharpens_high(cfg, base):
     d, chans, _ = _delta(cfg, base, "frequency_dependent_damping", {"exponent": 1.0})
     rz = d["bands"][chans.index("track/s075/rail/Z")]
     assert np.nanmax(np.abs(rz)) > 1.0
 
 
+@pytest.mark.slow
 def test_roughness_level_raises_the_force_by_its_level(cfg, base):
     d, chans, _ = _delta(cfg, base, "roughness_level", {"extra_db": 10.0})
     fz = d["bands"][chans.index("wheel1/dynamometer/Z")]
     assert 6.0 < np.nanmedian(fz[_bands(1000, 5000)]) < 12.0
 
 
+@pytest.mark.slow
 def test_fastening_footprint_moves_the_rail_resonances_not_p2(cfg, base):
     d, chans, _ = _delta(cfg, base, "fastening_footprint", {"length_factor": 4.0})
     rz = d["bands"][chans.index("track/s075/rail/Z")]
@@ -172,6 +183,7 @@ def test_fastening_footprint_moves_the_rail_resonances_not_p2(cfg, base):
     assert np.nanmax(np.abs(fz[_bands(25, 250)])) < 0.5
 
 
+@pytest.mark.slow
 def test_support_variation_raises_the_sleeper_passing_line(cfg, base):
     f_sp = cfg.condition.speed_m_per_s / float(np.mean(cfg.track.layout.spans_m()))  # 28.7 Hz
     d, chans, _ = _delta(cfg, base, "support_variation", {"between_ratio": 0.6})
@@ -194,6 +206,7 @@ def test_the_twins_own_support_hardly_varies_between_sleepers():
     assert 1.0 < np.median(ratio) < 1.05
 
 
+@pytest.mark.slow
 def test_wheelset_flexibility_is_a_lateral_peak(cfg, base):
     d, chans, _ = _delta(cfg, base, "wheelset_flexibility", {"frequency_hz": 800.0})
     fy = [d["bands"][chans.index(f"wheel1/{i}/Y")] for i in ("dynamometer", "axlebox")]
@@ -202,6 +215,7 @@ def test_wheelset_flexibility_is_a_lateral_peak(cfg, base):
     assert np.nanmax(np.abs(fz[_bands(25, 400)])) < 0.5  # the vertical dynamics below it untouched
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, theta", [("rail_dip", {"sleeper": 62.0, "depth_um": 60.0}),
                                          ("lost_pad_support", {"sleeper": 62.0})])
 def test_local_defects_show_where_they_are(cfg, base, name, theta):
@@ -231,6 +245,7 @@ def _measured(cfg, tmp_path, effects, name="m.mcap", duration=2.0, seed=77, base
     return p
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, theta, tol", [("dynamometer_inertia", {"mass_kg": 4.0}, 0.75),
                                               ("guiding_block_mass", {"extra_mass_kg": 10.0}, 1.8)])
 def test_fitting_recovers_a_planted_parameter(cfg, tmp_path, name, theta, tol):
@@ -246,6 +261,7 @@ def test_fitting_recovers_a_planted_parameter(cfg, tmp_path, name, theta, tol):
     assert d.shrinkage_held is not None and d.shrinkage_held > 0.5
 
 
+@pytest.mark.slow
 def test_a_rail_dip_is_found_at_its_span_among_the_local_defects(tmp_path):
     # the rig as configured; 3 s so that both wheels pass span 58 (the fit half has wheel
     # 1's sleeper passes, the held-out half wheel 2's)
@@ -320,7 +336,7 @@ def test_gap_command_writes_a_report_and_refuses_bad_input(cfg, tmp_path):
     assert r.returncode == 2 and "gremlins" in r.stderr
 
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_reanalysis_matches_a_rebuilt_basis(cfg):
     """Pads twice as stiff: the re-analysed receptance against a new basis (about 150 s)."""
     import dataclasses
@@ -416,6 +432,7 @@ def test_effects_the_twin_models_are_no_candidates_against_it():
         candidates("rig")
 
 
+@pytest.mark.slow
 def test_gap_runs_its_twin_runs_on_a_dask_local_cluster(tmp_path):
     from dask.distributed import LocalCluster
 

@@ -96,6 +96,7 @@ def test_dead_channel_dropout_clipping_and_mains():
                           ("clipping", "track/s075/rail/Y"), ("mains", "wheel1/axlebox/Y")]), got
 
 
+@pytest.mark.slow
 def test_the_diagnosis_reports_a_preload_mismatch_and_fits_nothing(tmp_path, _session_cache):
     """End to end: a twin recording made at 4275 N in a file that says 4500 N (the
     recording of the issue: a measurement at another preload than its file states) is

@@ -133,6 +133,7 @@ def test_killed_solver_is_reported_and_the_recording_survives(tmp_path):
         assert t.size == n * 2560 and abs(v[:, 2].mean() - 4500) < 100
 
 
+@pytest.mark.slow
 def test_sigint_finishes_the_file_and_sigkill_leaves_it_recoverable(tmp_path):
     ep = free_loopback_endpoint()
     probe = _probe(ep, "vtrack1")

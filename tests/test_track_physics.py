@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+import pytest
 import scipy.sparse.linalg as spla
 
 from solver_bridge.frf import (
@@ -180,6 +181,7 @@ def test_split_rail_partitions_the_section_and_its_flanges_give_the_warping():
     assert abs(iw_two_flange / whole.warping_constant_m6 - 1) < 0.02
 
 
+@pytest.mark.slow
 def test_flexible_web_keeps_the_vertical_and_frees_the_head_laterally():
     """With the web as a plate between head and foot beams (tied in the vertical plane),
     the vertical receptance over sleeper 75 is the single beam's: its resonances of at
