@@ -120,15 +120,25 @@ def main() -> None:
             f"{f(s['median_param_error_of_range'])} of the prior range, site errors of the local effects (sleepers) "
             f"{s['local_site_error_sleepers']}.",
             "",
+            "Below detection (the planted effects' own signature - the case minus the same recording with them off - "
+            "reaches the report's threshold in no cell and not in its length): "
+            + ", ".join(f"{n} {k}" for n, k in s.get("below_detection", {}).items() if k)
+            + f"; combinations {s.get('below_detection_combined', 0)}. Over the detectable cases: all effects right "
+            f"**{f(s.get('all_effects_right_detectable'))}**, each effect alone: "
+            + ", ".join(f"{n} {f(v)}" for n, v in s.get("per_effect_alone_detectable", {}).items())
+            + f"; another effect named below detection {f(s.get('false_attribution_below_detection'))}.",
+            "",
             confusion_table(s),
             "",
-            "| case | kind | truth | planted | selected | diagnosis |",
-            "|---|---|---|---|---|---|",
+            "| case | kind | truth | planted | selected | signature (cell / length, sigma) | diagnosis |",
+            "|---|---|---|---|---|---|---|",
         ]
         for row in s["rows"]:
             planted = row["outside"] if row["outside"] else row["effects"]
+            sig = "-" if "signature_max_z" not in row else \
+                f"{row['signature_max_z']:.1f} / {row['signature_length_z']:.1f}{'' if row['detectable'] else ' (below)'}"
             lines.append(f"| {row['case']} | {row['kind']} | {', '.join(row['truth']) or '-'} | {json.dumps(planted)} "
-                         f"| {row['predicted']} | {row['statement']} |")
+                         f"| {row['predicted']} | {sig} | {row['statement']} |")
     text = "\n".join(lines) + "\n"
     write_section("## Gap diagnosis (issue 8)", text)
     print(text)

@@ -456,3 +456,55 @@ def test_gap_runs_its_twin_runs_on_a_dask_local_cluster(tmp_path):
     r = subprocess.run([*VTRACK, "gap", str(good), "--out", str(tmp_path / "e"), "--scheduler", "tcp://127.0.0.1:9"],
                        capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "--scheduler" in r.stderr
+
+
+@pytest.mark.slow
+def test_the_bench_tells_an_effect_that_left_a_gap_from_one_that_left_none(tmp_path):
+    """The bench's detectability check on real recordings: pads stiffened fourfold by the
+    bolts leave a gap far beyond the report's threshold; a missing clip away from the
+    rail sensor (its vertical force at its own sleeper a few tenths of a dB off, inside
+    the sleeper cells' 0.7 dB model-form floor: bench/missing_clip_signature.py) leaves
+    none - a case the bench scores below detection."""
+    from twin.gap.blind import detectability, make_measured
+    from twin.gap.diagnosis import GapSession, diagnose
+    from twin.gap.record import load_record
+
+    cfg = load_config(None)
+    sess = GapSession(cfg, 2)
+    out = {}
+    try:
+        for name, th in (("sleeper_bolts", {"stiffening": 4.0}), ("missing_clip", {"sleeper": 30.0})):
+            case = {"case": 0, "roughness_seed": 4242, "noise_seed": 777, "effects": {name: th}, "outside": None,
+                    "kind": "library"}
+            make_measured(cfg, case, 4.0, tmp_path / "with.mcap")
+            make_measured(cfg, {**case, "effects": {}}, 4.0, tmp_path / "without.mcap")
+            d = diagnose(load_record(tmp_path / "with.mcap"), cfg, effect_names=[name], session=sess)
+            d0 = diagnose(load_record(tmp_path / "without.mcap"), cfg, effect_names=[], session=sess)
+            assert not d0.selected
+            out[name] = (detectability(d, d0, LIBRARY[name].local), d.z_report, [c.name for c in d.selected])
+    finally:
+        sess.close()
+    (cell, length), z_rep, sel = out["sleeper_bolts"]
+    assert cell > 2 * z_rep and sel == ["sleeper_bolts"]
+    (cell, length), z_rep, sel = out["missing_clip"]
+    assert max(cell, length) < z_rep and not sel
+
+
+def test_the_responses_baseline_is_the_head_of_the_seed_0_record():
+    """The 4 s effect runs are measured against the first 4 s of the seed-0 baseline: its
+    features computed on that head are those of a run that short, bit for bit; the first
+    segments of the whole record's features are not (a pass-by, the band-passed sleeper
+    force and the edge weights run on past the cut)."""
+    from twin.gap.diagnosis import Layout, _features_of_run, features_of
+    from twin.gap.twin_run import twin_record
+
+    cfg = load_config(None)
+    whole, _ = twin_record(cfg, {}, 2.5, 0)
+    short = _features_of_run(cfg, {}, 1.5, 0)
+    head = features_of(whole.head(1.5), cfg)
+    lay = Layout(head.channels, head.ring_channels, cfg.track.layout.n_sleepers)
+    a, b = lay.flat(head.combine()), lay.flat(short.combine())
+    assert np.array_equal(np.isnan(a), np.isnan(b)) and np.array_equal(a[np.isfinite(a)], b[np.isfinite(b)])
+    first = lay.flat(features_of(whole, cfg).combine(np.arange(short.n_segments)))
+    ok = np.isfinite(first) & np.isfinite(b)
+    assert np.max(np.abs(first[ok] - b[ok])) > 0.1  # dB: what the responses were measured against before

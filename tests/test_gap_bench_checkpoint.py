@@ -7,6 +7,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from twin.config import load_config
@@ -76,3 +77,63 @@ def test_the_cli_will_not_overwrite_an_unfinished_bench(tmp_path):
     assert f.read_bytes() == before  # nothing recorded is lost
     p = subprocess.run(cmd[:-2] + ["--resume"], capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "--resume goes on from the --out file" in p.stderr
+
+
+def _diag(layout, z, ok=None, z_report=4.0):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(layout=layout, z_before_held=np.asarray(z, float),
+                           held_ok=np.ones(len(z), bool) if ok is None else ok, z_report=z_report)
+
+
+def test_detectability_is_the_planted_signature_in_sigmas():
+    from twin.gap.blind import detectability
+    from twin.gap.diagnosis import Layout
+
+    lay = Layout(["wheel1/dynamometer/Z", "track/s075/rail/Z"], ["wheel1/dynamometer/Z"], 100)
+    grp = lay.groups()
+    n = grp.size
+    rng = np.random.default_rng(3)
+    base = rng.standard_normal(n)  # the gap the case would show with its effects off
+    one = np.zeros(n)
+    one[np.flatnonzero(grp == 0)[5]] = 5.0  # one band cell 5 sigma off
+    cell, length = detectability(_diag(lay, base + one), _diag(lay, base), local=False)
+    assert cell == pytest.approx(5.0) and length == pytest.approx(5.0)
+    # a spread signature: 25 band cells 1 sigma each - no cell, but 5 sigma along itself
+    spread = np.zeros(n)
+    spread[np.flatnonzero(grp == 0)[:25]] = 1.0
+    cell, length = detectability(_diag(lay, base + spread), _diag(lay, base), local=True)
+    assert cell == pytest.approx(1.0) and length == pytest.approx(5.0)
+    # the same spread over the sleeper cells: it counts for an effect the same all round
+    # the ring, not for a local one (the diagnosis's spread rule)
+    sl = np.zeros(n)
+    sl[np.flatnonzero(grp == 2)[:25]] = 1.0
+    assert detectability(_diag(lay, base + sl), _diag(lay, base), local=False)[1] == pytest.approx(5.0)
+    assert detectability(_diag(lay, base + sl), _diag(lay, base), local=True)[1] == pytest.approx(0.0)
+    # a cell the recording without the effects did not hold out is no evidence
+    ok = np.ones(n, bool)
+    ok[np.flatnonzero(grp == 0)[5]] = False
+    assert detectability(_diag(lay, base + one), _diag(lay, base, ok), local=False) == (0.0, 0.0)
+
+
+def test_below_detection_cases_are_scored_apart():
+    from twin.gap.blind import summarise
+
+    cfg = load_config(None)
+    cases = draw_cases(N, SEED, cfg)
+    lib = [c for c in cases if c["kind"] == "library" and len(c["truth"]) == 1]
+    assert lib
+    rows = []
+    for c in cases:
+        r = _done_row(c)
+        if c in lib:  # every single-effect case below detection; the first names another effect
+            other = "roughness_level" if c["truth"] != ["roughness_level"] else "wheel_damping"
+            r.update(detectable=False, signature_max_z=0.5, signature_length_z=1.0,
+                     selected=[other] if c is lib[0] else [], correct=False)
+        rows.append(r)
+    s = summarise(rows, SEED, DUR, 1.0)
+    e = lib[0]["truth"][0]
+    assert s["per_effect_alone"][e] == 0.0  # over all its cases: never found
+    assert s["per_effect_alone_detectable"][e] is None  # none of them held anything to find
+    assert s["below_detection"][e] == sum(1 for c in lib if c["truth"] == [e])
+    assert s["false_attribution_below_detection"] == pytest.approx(1 / len(lib))

@@ -809,6 +809,14 @@ def cmd_gap_bench(args: argparse.Namespace) -> int:
               f"alone: {alone}; false attribution on none/outside {f(s['false_attribution_rate'])}; median held-out "
               f"shrinkage when right {f(s['median_heldout_shrinkage_when_right'])}, median parameter error "
               f"{f(s['median_param_error_of_range'])} of the prior range; {s['wall_s']:.0f} s")
+        below = {n: k for n, k in s.get("below_detection", {}).items() if k}
+        if below or s.get("below_detection_combined"):
+            det = ", ".join(f"{n} {f(v)}" for n, v in s["per_effect_alone_detectable"].items() if v is not None)
+            print(f"below detection (the planted effects left no cell nor length beyond the report's threshold): "
+                  + ", ".join(f"{n} {k}" for n, k in below.items())
+                  + f"{', ' if below else ''}combinations {s['below_detection_combined']}; over the detectable cases: "
+                  f"all effects right {f(s['all_effects_right_detectable'])}, alone: {det}; another effect named below "
+                  f"detection {f(s['false_attribution_below_detection'])}")
     return EXIT_OK
 
 

@@ -11,6 +11,15 @@ no effect, read back and diagnosed with everything withheld. A library case is r
 when every effect in it is selected and none extra; a none or outside case when no
 effect is selected (a finding is fine). Shares: ``NONE_SHARE``, ``OUTSIDE_SHARE``,
 ``COMBINED_SHARE``; every candidate alone as often as the others.
+
+A library case also says whether its effects left anything to find (:func:`detectability`):
+the same case is recorded again with the effects off (same roughness, same noise), and
+the difference of the two held-out gaps is the planted effects' own signature in the
+diagnosis's sigmas. Where no cell of it reaches the report's threshold and neither does
+its length (the best a matched filter along the true response could do), the data hold
+no gap the diagnosis may name: the case is "below detection", and the right answer is
+no effect, or the true one - never another. The scores are given over all library cases
+and over the detectable ones, with the count below detection per effect.
 """
 
 from __future__ import annotations
@@ -298,6 +307,15 @@ def run_blind_check(cfg: RigConfig, n_cases: int, seed: int, duration_s: float =
                        "fitted": {c.name: c.params for c in d.selected}, "findings": [f.kind for f in d.findings],
                        "held_out_shrinkage": d.shrinkage_held, "wall_s": time.perf_counter() - t,
                        "unexplained": d.unexplained[:6]}
+                if case["kind"] == LIBRARY_KIND:
+                    # the same recording with the effects off: what the effects themselves left
+                    qpath = Path(tmp) / f"case{case['case']}_without.mcap"
+                    make_measured(cfg, {**case, "effects": {}}, duration_s, qpath, baseline)
+                    d0 = diagnose(load_record(qpath), cfg, effect_names=[], session=sess)
+                    qpath.unlink()
+                    cell, length = detectability(d, d0, all(LIBRARY[n].local for n in truth))
+                    row.update(signature_max_z=cell, signature_length_z=length,
+                               detectable=bool(max(cell, length) >= d.z_report))
                 # right: every effect in the data found and none extra (none / outside: none at all)
                 row["correct"] = sel == truth
                 if row["correct"] and truth:
@@ -324,6 +342,19 @@ def run_blind_check(cfg: RigConfig, n_cases: int, seed: int, duration_s: float =
     return {**summarise(rows, seed, duration_s, wall_before + time.perf_counter() - t0, baseline), "bench": key}
 
 
+def detectability(case_diag: Any, without_diag: Any, local: bool) -> tuple[float, float]:  # noqa: ANN401
+    """(largest cell, length) of the planted effects' signature in the held-out half, in
+    sigmas: the held-out gap of the case's diagnosis minus that of the same recording with
+    the effects off (both :class:`twin.gap.diagnosis.Diagnosis`, over the cells both held
+    out). The length is the matched filter's along the signature itself, over the band
+    cells for local effects (where the diagnosis lets a spread gap of a local effect
+    count) and over every cell otherwise."""
+    ok = np.asarray(case_diag.held_ok, bool) & np.asarray(without_diag.held_ok, bool)
+    zs = np.where(ok, np.asarray(case_diag.z_before_held) - np.asarray(without_diag.z_before_held), 0.0)
+    spread = case_diag.layout.groups() == 0 if local else np.ones(zs.size, bool)
+    return float(np.max(np.abs(zs))) if zs.size else 0.0, float(np.sqrt(np.sum(zs[spread] ** 2)))
+
+
 def _write_checkpoint(path: Path, key: dict[str, Any], rows: list[dict[str, Any]]) -> None:
     """The rows so far, written whole to a temporary file and renamed over ``path``: a
     kill mid-write leaves the last checkpoint, not half a file."""
@@ -348,6 +379,9 @@ def summarise(rows: list[dict[str, Any]], seed: int, duration_s: float, wall_s: 
     single = {n: [r for r in lib if r["truth"] == [n]] for n in candidates(baseline)}
     neg = [r for r in rows if r["kind"] != LIBRARY_KIND]
     right = [r for r in lib if r["correct"]]
+    # rows of a bench without the check (older files) count as detectable
+    det = [r for r in lib if r.get("detectable", True)]
+    below = [r for r in lib if not r.get("detectable", True)]
     shr = [r["held_out_shrinkage"] for r in right if r["held_out_shrinkage"] is not None]
     perr = [v for r in right for k, v in r.get("param_error", {}).items() if not k.endswith(".sleeper")]
     frac = lambda xs: sum(1 for r in xs if r["correct"]) / len(xs) if xs else None  # noqa: E731
@@ -356,6 +390,13 @@ def summarise(rows: list[dict[str, Any]], seed: int, duration_s: float, wall_s: 
         "all_effects_right": frac(lib),
         "all_effects_right_combined": frac([r for r in lib if len(r["truth"]) > 1]),
         "per_effect_alone": {n: frac(v) for n, v in single.items()},
+        "all_effects_right_detectable": frac(det),
+        "per_effect_alone_detectable": {n: frac([r for r in v if r.get("detectable", True)]) for n, v in single.items()},
+        "below_detection": {n: sum(1 for r in v if not r.get("detectable", True)) for n, v in single.items()},
+        "below_detection_combined": sum(1 for r in below if len(r["truth"]) > 1),
+        # below detection, an effect named that is not in the data (the true one is fine)
+        "false_attribution_below_detection": (sum(1 for r in below if set(r["selected"]) - set(r["truth"])) / len(below))
+        if below else None,
         "false_attribution_rate": (sum(1 for r in neg if r["selected"]) / len(neg)) if neg else None,
         "false_attribution_by_kind": {k: sum(1 for r in neg if r["selected"] and
                                              (r["outside"] or {}).get("kind", NONE) == k)

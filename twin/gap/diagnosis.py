@@ -644,7 +644,12 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         zB = np.where(okB, gB / sB, 0.0)
         y_all = layout.flat(meas.combine())
         base0 = layout.flat(f0_seg.combine())
-        base0_s = layout.flat(_prefix(f0_seg, Ds))
+        # the baseline the 4 s response runs are measured against: the features of the seed-0
+        # record's first Ds, computed on that head alone - not the first segments of the whole
+        # record's features, whose rail pass-by windows, band-passed sleeper forces and edge
+        # weights run on past Ds (a pass-by the short run cuts off counted in one and not the
+        # other: a missing clip at sleeper 54 then 'moved' the rail sensor at 75)
+        base0_s = base0 if Ds >= D else layout.flat(features_of(rec0.head(Ds), cfg).combine())
 
         # responses ---------------------------------------------------------------------
         t1 = time.perf_counter()
@@ -788,14 +793,6 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
     finally:
         if session is None:
             sess.close()
-
-
-def _prefix(f: SegmentFeatures, duration_s: float) -> dict[str, NDArray[np.float64]]:
-    """Features of the first ``duration_s`` of a run (a shorter run with the same seed)."""
-    from twin.gap.features import SEGMENT_S
-
-    n = int(round(duration_s / SEGMENT_S))
-    return f.combine(np.arange(min(n, f.n_segments)))
 
 
 def _fit(resp: Response, gA, sA, okA, gB, sB, okB, nB: int) -> Candidate:  # noqa: ANN001

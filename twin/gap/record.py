@@ -41,6 +41,13 @@ class Record:
     def duration_s(self) -> float:
         return self.n / self.fs_hz
 
+    def head(self, duration_s: float) -> "Record":
+        """The first ``duration_s`` of the record (a streaming chain's shorter run with
+        the same seeds gives these samples, bit for bit)."""
+        n = int(round(duration_s * self.fs_hz))
+        return Record(self.fs_hz, {k: v[:n] for k, v in self.channels.items()}, {k: v[:n] for k, v in self.arc_m.items()},
+                      {k: v[:n] for k, v in self.sleeper.items()}, dict(self.condition), self.source, self.path)
+
 
 def _axis_names(instrument: str, channels: tuple[str, ...]) -> list[str]:
     out = []
