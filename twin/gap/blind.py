@@ -297,9 +297,11 @@ def run_blind_check(cfg: RigConfig, n_cases: int, seed: int, duration_s: float =
                     continue
                 t = time.perf_counter()
                 path = Path(tmp) / f"case{case['case']}.mcap"
+                head = f"case {case['case'] + 1}/{len(cases)}"
+                say(f"{head}: recording the measured data ({duration_s:g} s)")
                 make_measured(cfg, case, duration_s, path, baseline)
                 rec = load_record(path)
-                d = diagnose(rec, cfg, session=sess)
+                d = diagnose(rec, cfg, session=sess, progress=lambda m, h=head: say(f"{h}: {m}"))
                 sel = sorted(c.name for c in d.selected)
                 truth = case["truth"]
                 row = {**case, "selected": sel, "predicted": ", ".join(sel) or NONE,
@@ -310,6 +312,7 @@ def run_blind_check(cfg: RigConfig, n_cases: int, seed: int, duration_s: float =
                 if case["kind"] == LIBRARY_KIND:
                     # the same recording with the effects off: what the effects themselves left
                     qpath = Path(tmp) / f"case{case['case']}_without.mcap"
+                    say(f"{head}: recording it again with its effects off (detectability)")
                     make_measured(cfg, {**case, "effects": {}}, duration_s, qpath, baseline)
                     d0 = diagnose(load_record(qpath), cfg, effect_names=[], session=sess)
                     qpath.unlink()
