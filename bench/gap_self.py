@@ -44,16 +44,29 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--seed", type=int, default=0, help="draws the recordings' roughness and noise seeds")
     ap.add_argument("--no-write", action="store_true", help="print only, leave BENCHMARKS.md alone")
+    ap.add_argument("--checkpoint", type=Path, default=None,
+                    help="JSON-lines file of finished recordings: each row is appended as it ends, and a rerun with "
+                         "the same --seed and --duration skips the rows already there (a bench over several sittings)")
     args = ap.parse_args()
     from bench.benchmarks_md import report
 
     rng = np.random.default_rng(args.seed)
     rows = []
+    done: dict[int, dict] = {}
+    if args.checkpoint is not None and args.checkpoint.exists():
+        for line in args.checkpoint.read_text().splitlines():
+            r = json.loads(line)
+            if r.get("seed") == args.seed and r.get("duration_s") == args.duration:
+                done[r["recording"]] = r
+        print(f"checkpoint {args.checkpoint}: {len(done)} recordings done", file=sys.stderr, flush=True)
     t_all = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="vtrack-self-") as tmp:
         d = Path(tmp)
         for i in range(args.recordings):
             rs, ns = int(rng.integers(10, 10**6)), int(rng.integers(10, 10**6))
+            if i in done:
+                rows.append(done[i])
+                continue
             cfg = d / f"rig{i}.toml"
             cfg.write_text(f"[roughness]\nseed = {rs}\n\n[daq]\nnoise_seed = {ns}\n")
             t = time.perf_counter()
@@ -66,16 +79,20 @@ def main() -> None:
                    "rejected": [c["name"] for c in g["rejected"]], "statement": g["statement"],
                    "run_s": t_run, "gap_s": g["timing_s"]["total_s"], "twin_runs": g["twin_runs"]}
             rows.append(row)
+            if args.checkpoint is not None:
+                with args.checkpoint.open("a") as fh:
+                    fh.write(json.dumps({**row, "seed": args.seed, "duration_s": args.duration}) + "\n")
             print(f"recording {i + 1}/{args.recordings} (roughness seed {rs}, noise seed {ns}): "
                   f"{', '.join(row['selected']) or 'no effect'} - {row['statement']} "
                   f"(run {t_run:.0f} s, gap {row['gap_s']:.0f} s)", file=sys.stderr, flush=True)
     clean = sum(1 for r in rows if not r["selected"])
-    wall = time.perf_counter() - t_all
+    wall = sum(r["run_s"] + r["gap_s"] for r in rows) if done else time.perf_counter() - t_all
     cmd = "`.venv/bin/python bench/gap_self.py " + f"--recordings {args.recordings} --duration {args.duration:g} " \
           f"--seed {args.seed}`"
     lines = [
         "## Gap self-consistency (issue 19)", "",
-        f"{cmd} on {platform.machine()}, {os.cpu_count()} cores ({time.strftime('%Y-%m-%d')}, {wall:.0f} s).", "",
+        f"{cmd} on {platform.machine()}, {os.cpu_count()} cores ({time.strftime('%Y-%m-%d')}, {wall:.0f} s"
+        + (", over sittings with `--checkpoint`: the rows' own run and gap times" if done else "") + ").", "",
         f"{args.recordings} recordings of `vtrack run --record` ({args.duration:g} s each, the default rig, each its "
         "own roughness and DAQ noise seed), each diagnosed by `vtrack gap --json` against its own configuration "
         "with the whole library (the configured twin as the baseline): "

@@ -8,7 +8,8 @@ subset of segments (the fit half, the held-out half) gives its own estimate.
 - ``ring``: mean dynamometer force (N) in 16 equal sectors of the ring, by the wheel's
   arc: where a quasi-static cause (an out-of-round ring) shows.
   The rail sensor's band levels come from its pass-by windows only (one span centred on
-  its sleeper, as the rig analyses it; a pass-by belongs to the segment holding its
+  its sleeper, as the rig analyses it, for the bands that window resolves; six spans
+  centred on the same pass-by below; a pass-by belongs to the segment holding its
   centre): between pass-bys the rail at the sensor hardly moves, and whole-segment
   levels would only measure how close the wheels happened to be.
 - ``sleeper``: level (dB re 1 N^2) of the vertical dynamometer force in three bands
@@ -47,6 +48,14 @@ FEW_SEGMENTS = 6  # a feature seen in this many segments of a half or fewer has 
 # with no bin; a rail pass-by window (one span, ~30 ms) cannot resolve them at all
 LOW_BANDS_BELOW_HZ = 90.0
 LOW = BAND_CENTRES_HZ < LOW_BANDS_BELOW_HZ
+# a pass-by band level is an estimate only where its window spans the band with a few
+# resolution cells: below that (a one-span window, 35 ms, below ~560 Hz) the "level" is
+# the leakage of the window's pass-by pulse into the band, which a change of the rail's
+# restraint anywhere on the ring moves (10 s, a clip missing at the sensor's sleeper:
+# rail X at 400-500 Hz sited it at sleeper 54); those bands take a longer window centred
+# on the same pass-by, which at 100 Hz holds three cells again
+PASSBY_MIN_CELLS = 3.0
+PASSBY_LONG_SPANS = 6
 
 
 @dataclass
@@ -188,25 +197,48 @@ def segment_features(rec: Record, circumference_m: float, n_sleepers: int, senso
 def _passby_bands(rec: Record, chans: list[str], rail: list[int], bands: NDArray[np.float64], L: int,
                   circumference_m: float, sensor_arc_m: float | None, span_m: float) -> None:
     """Replace the rail channels' segment band levels by their pass-by band levels (mean
-    over the pass-bys centred in each segment; NaN where a segment has none)."""
+    over the pass-bys centred in each segment; NaN where a segment has none).
+
+    A band takes its level from the shortest window centred on the pass-by that spans it
+    with ``PASSBY_MIN_CELLS`` resolution cells: the one-span window from about 560 Hz up
+    (at the rig's 12 km/h), ``PASSBY_LONG_SPANS`` spans below; a band neither resolves is
+    NaN."""
     from sensors.instruments import passby_windows
 
     if sensor_arc_m is None:
         sensor_arc_m = 0.0
     nseg = bands.shape[0]
-    acc = np.zeros((nseg, len(rail), bands.shape[2]))
-    cnt = np.zeros(nseg)
+    nb = bands.shape[2]
+    acc = np.zeros((nseg, len(rail), nb))
+    cnt = np.zeros((nseg, nb))
     for k in (1, 2):
         for a, b in passby_windows(rec.arc_m[k], sensor_arc_m, span_m, circumference_m):
-            seg = (a + b) // 2 // L
+            c = (a + b) // 2
+            seg = c // L
             if b - a < 64 or seg >= nseg or a == 0 or b >= rec.n:
                 continue  # a pass-by cut by the record's ends is not a whole window
+            short = passby_resolved(b - a, rec.fs_hz)
             x = np.stack([rec.channels[chans[i]][a:b] for i in rail])
-            acc[seg] += _window_band_levels(x, rec.fs_hz)
-            cnt[seg] += 1
-    with np.errstate(invalid="ignore"):
-        bands[:, rail, :] = acc / cnt[:, None, None]
+            lv = _window_band_levels(x, rec.fs_hz)
+            acc[seg][:, short] += lv[:, short]
+            cnt[seg, short] += 1
+            h = (PASSBY_LONG_SPANS * (b - a)) // 2
+            if PASSBY_LONG_SPANS > 1 and c - h > 0 and c + h < rec.n:
+                long_ = passby_resolved(2 * h, rec.fs_hz) & ~short
+                x = np.stack([rec.channels[chans[i]][c - h:c + h] for i in rail])
+                lv = _window_band_levels(x, rec.fs_hz)
+                acc[seg][:, long_] += lv[:, long_]
+                cnt[seg, long_] += 1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        bands[:, rail, :] = acc / np.where(cnt > 0, cnt, np.nan)[:, None, :]
     bands[np.ix_(np.arange(nseg), rail, np.flatnonzero(LOW))] = np.nan  # a one-span window has no sleeper passing
+
+
+def passby_resolved(n_samples: int, fs_hz: float) -> NDArray[np.bool_]:
+    """The 1/3-octave bands a Hann window of ``n_samples`` resolves: each spans at least
+    ``PASSBY_MIN_CELLS`` of its resolution cells (equivalent noise bandwidth 1.5 / T)."""
+    width = BAND_EDGES_HZ[:, 1] - BAND_EDGES_HZ[:, 0]
+    return (width * n_samples / fs_hz / 1.5 >= PASSBY_MIN_CELLS) & ~LOW
 
 
 def _window_band_levels(x: NDArray[np.float64], fs: float) -> NDArray[np.float64]:
