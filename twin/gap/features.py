@@ -211,6 +211,11 @@ def _passby_bands(rec: Record, chans: list[str], rail: list[int], bands: NDArray
     nb = bands.shape[2]
     acc = np.zeros((nseg, len(rail), nb))
     cnt = np.zeros((nseg, nb))
+    def add(seg: int, lo: int, hi: int, use: NDArray[np.bool_]) -> None:
+        x = np.stack([rec.channels[chans[i]][lo:hi] for i in rail])
+        acc[seg][:, use] += _window_band_levels(x, rec.fs_hz)[:, use]
+        cnt[seg, use] += 1
+
     for k in (1, 2):
         for a, b in passby_windows(rec.arc_m[k], sensor_arc_m, span_m, circumference_m):
             c = (a + b) // 2
@@ -218,20 +223,13 @@ def _passby_bands(rec: Record, chans: list[str], rail: list[int], bands: NDArray
             if b - a < 64 or seg >= nseg or a == 0 or b >= rec.n:
                 continue  # a pass-by cut by the record's ends is not a whole window
             short = passby_resolved(b - a, rec.fs_hz)
-            x = np.stack([rec.channels[chans[i]][a:b] for i in rail])
-            lv = _window_band_levels(x, rec.fs_hz)
-            acc[seg][:, short] += lv[:, short]
-            cnt[seg, short] += 1
+            add(seg, a, b, short)
             h = (PASSBY_LONG_SPANS * (b - a)) // 2
-            if PASSBY_LONG_SPANS > 1 and c - h > 0 and c + h < rec.n:
-                long_ = passby_resolved(2 * h, rec.fs_hz) & ~short
-                x = np.stack([rec.channels[chans[i]][c - h:c + h] for i in rail])
-                lv = _window_band_levels(x, rec.fs_hz)
-                acc[seg][:, long_] += lv[:, long_]
-                cnt[seg, long_] += 1
+            if c - h > 0 and c + h < rec.n:
+                add(seg, c - h, c + h, passby_resolved(2 * h, rec.fs_hz) & ~short)
+    # NaN where no window resolved a band (the sleeper-passing bands always: no window does)
     with np.errstate(invalid="ignore", divide="ignore"):
         bands[:, rail, :] = acc / np.where(cnt > 0, cnt, np.nan)[:, None, :]
-    bands[np.ix_(np.arange(nseg), rail, np.flatnonzero(LOW))] = np.nan  # a one-span window has no sleeper passing
 
 
 def passby_resolved(n_samples: int, fs_hz: float) -> NDArray[np.bool_]:
