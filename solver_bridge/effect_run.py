@@ -26,12 +26,12 @@ _BASE: dict[str, Any] = {}
 def base_track(inputs: RollingInputs):  # noqa: ANN201
     """(model, reduced track) of the inputs' own track, cached in the process."""
     from solver_bridge.track_modal import basis_path, modal_track
-    from solver_bridge.track_model import assemble
+    from solver_bridge.track_model import assembled
 
     sim = inputs.simulation
     key = str(basis_path(inputs.track, sim.modal_fmax_hz, sim.rail_share_min, sim.keep_all_below_hz))
     if key not in _BASE:
-        model = assemble(inputs.track)
+        model = assembled(inputs.track)
         _BASE.clear()  # one configuration at a time: a basis is ~100 MB
         _BASE[key] = (model, modal_track(model, sim.modal_fmax_hz, sim.rail_share_min,
                                          keep_below_hz=sim.keep_all_below_hz))

@@ -302,10 +302,11 @@ def _mount(ch: TwinChange, th: dict[str, float]) -> None:
 
 
 def _sleeper_bolts(ch: TwinChange, th: dict[str, float]) -> None:
-    from solver_bridge.reanalysis import modal_part
+    from solver_bridge.reanalysis import parts_modal
 
     a = th["stiffening"]
-    ch.track_increments.append(lambda tr, model: (a * modal_part(tr, model.K["pad"]), a * modal_part(tr, model.C["pad"])))
+    ch.track_increments.append(lambda tr, model: (a * parts_modal(tr, model, "K", ("pad",)),
+                                                  a * parts_modal(tr, model, "C", ("pad",))))
 
 
 def _damping(ch: TwinChange, th: dict[str, float]) -> None:
@@ -339,14 +340,15 @@ def _guiding_block(ch: TwinChange, th: dict[str, float]) -> None:
 
 
 def _railpad(ch: TwinChange, th: dict[str, float]) -> None:
-    from solver_bridge.reanalysis import frequency_scaled, modal_part
+    from solver_bridge.reanalysis import frequency_scaled, parts_modal
 
     ex = th["exponent"]
+    parts = ("fastening_clipped", "fastening_unclipped")
 
     def inc(tr, model):  # noqa: ANN001, ANN202
         s = np.maximum(tr.omega / (2 * math.pi * F_REF_RAILPAD_HZ), 1.0) ** ex
-        kf = modal_part(tr, model.K["fastening_clipped"] + model.K["fastening_unclipped"])
-        cf = modal_part(tr, model.C["fastening_clipped"] + model.C["fastening_unclipped"])
+        kf = parts_modal(tr, model, "K", parts)
+        cf = parts_modal(tr, model, "C", parts)
         return frequency_scaled(kf, s), frequency_scaled(cf, 1.0 / s)
 
     ch.track_increments.append(inc)

@@ -25,11 +25,14 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from solver_bridge.track_modal import ModalTrack
+from solver_bridge.track_model import TrackModel
 
 
 def modal_part(track: ModalTrack, matrix: sp.spmatrix) -> NDArray[np.float64]:
     """``Phi_R^T A Phi_R`` for a sparse matrix ``A`` over the full model's DOFs that is
-    non-zero only at the resilient DOFs (n_modes x n_modes)."""
+    non-zero only at the resilient DOFs (n_modes x n_modes). A change at a few sleepers
+    (a clip lost, a pad hanging) is projected through its own rows alone - the same
+    product, without the ~6000 rows of zeros (1 s -> 0.03 s at ~1400 modes)."""
     if track.resilient_dofs is None or track.resilient_shapes is None:
         raise ValueError("this modal basis has no resilient-DOF rows (an old cache entry?)")
     R = track.resilient_dofs
@@ -37,8 +40,28 @@ def modal_part(track: ModalTrack, matrix: sp.spmatrix) -> NDArray[np.float64]:
     if not np.isin(coo.row[coo.data != 0], R).all():
         raise ValueError("the change touches DOFs outside the pads and fastenings")
     A = sp.csr_matrix(matrix)[R][:, R]
+    A.eliminate_zeros()
     P = track.resilient_shapes
+    touched = np.unique(np.concatenate([A.indices, np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))]))
+    if touched.size < A.shape[0] // 2:  # a local change (one sleeper's pad or clip): its rows alone
+        Pt = P[touched]
+        return Pt.T @ (A[touched][:, touched] @ Pt)
     return P.T @ (A @ P)
+
+
+def parts_modal(track: ModalTrack, model: TrackModel, matrix: str, parts: tuple[str, ...]) -> NDArray[np.float64]:
+    """:func:`modal_part` of the sum of the model's ``parts`` of one ``matrix`` ("K" or
+    "C"), kept on the model per reduced track: an effect's knots all project the same
+    pads or fastenings (about 1 s each at ~1400 modes). One track per key: a projection
+    onto another basis replaces it (a reduced track is ~100 MB; only the base one recurs)."""
+    key = ("parts_modal", matrix, parts)
+    hit = model._cache.get(key)
+    if hit is not None and hit[0] is track:
+        return hit[1]
+    mats = model.K if matrix == "K" else model.C
+    out = modal_part(track, sum(mats[p] for p in parts))
+    model._cache[key] = (track, out)
+    return out
 
 
 def reanalyse(track: ModalTrack, dk_modal: NDArray[np.float64] | None = None,

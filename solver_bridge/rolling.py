@@ -38,7 +38,7 @@ from solver_bridge.roughness import Profile, add_joint_dips, contact_filtered, l
 from solver_bridge.schema import ParameterError
 from solver_bridge.time_kernel import advance, compliance_table, init_knots, knot_compliance, residual_table
 from solver_bridge.track_modal import ModalTrack, basis_path, head_node_order, modal_track
-from solver_bridge.track_model import assemble
+from solver_bridge.track_model import assembled
 from solver_bridge.track_parameters import TrackParameters
 from solver_bridge.wheel_assembly import WheelAssemblyModel, wheel_assembly_model
 
@@ -184,7 +184,7 @@ class RollingRun:
             self._rail_csv = load_profile_csv(
                 inputs.roughness.profile_csv, cond.speed_m_per_s * (duration_s + sim.settle_s),
                 inputs.track.layout.circumference_m)
-        model = assemble(inputs.track)
+        model = assembled(inputs.track)
         self.model = model
         self.track: ModalTrack = track if track is not None else modal_track(
             model, sim.modal_fmax_hz, sim.rail_share_min, use_cache=use_cache, keep_below_hz=sim.keep_all_below_hz)

@@ -10,6 +10,7 @@ frequency-domain solve uses it as it is.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,9 +43,9 @@ class _Triplets:
         self.vals: list[NDArray[np.float64]] = []
 
     def add(self, dofs: NDArray[np.int64], mat: NDArray[np.float64]) -> None:
-        r, c = np.meshgrid(dofs, dofs, indexing="ij")
-        self.rows.append(r.ravel())
-        self.cols.append(c.ravel())
+        n = dofs.size
+        self.rows.append(np.repeat(dofs, n))  # row-major: (i, j) -> dofs[i], dofs[j]
+        self.cols.append(np.tile(dofs, n))
         self.vals.append(mat.ravel())
 
     def matrix(self, n: int) -> sp.csc_matrix:
@@ -67,7 +68,7 @@ def _element_frame(p_a: NDArray[np.float64], p_b: NDArray[np.float64], up: NDArr
     ex = ex / length
     ez = up - np.dot(up, ex) * ex
     ez /= np.linalg.norm(ez)
-    ey = np.cross(ez, ex)
+    ey = np.array([ez[1] * ex[2] - ez[2] * ex[1], ez[2] * ex[0] - ez[0] * ex[2], ez[0] * ex[1] - ez[1] * ex[0]])
     return np.array([ex, ey, ez])
 
 
@@ -180,6 +181,15 @@ def _rail_beams(params: TrackParameters, mesh: RingMesh) -> list[tuple[NDArray[n
     return out
 
 
+@functools.lru_cache(maxsize=2)
+def assembled(params: TrackParameters) -> TrackModel:
+    """The model of ``params``, assembled once per process (parameters are frozen and
+    hashable). A rolling run, an effect sweep and ``simulate`` each needed the model of
+    the same track again (about 2 s apiece); the matrices are never changed in place,
+    so runs can share one."""
+    return assemble(params)
+
+
 def assemble(params: TrackParameters) -> TrackModel:
     """Build the ring track model from validated parameters."""
     validate(params)
@@ -195,13 +205,16 @@ def assemble(params: TrackParameters) -> TrackModel:
     # rail: local y lateral, z vertical -> I_y is the vertical-bending second moment
     beams = _rail_beams(params, mesh)
     for elems, (area, i_v, i_l, j_t, e_sc), _ in beams:
+        local: dict[float, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}  # the ring repeats few lengths
         for a, b in elems:
             R = _element_frame(mesh.positions[a], mesh.positions[b], up)
             L = float(np.linalg.norm(mesh.positions[b] - mesh.positions[a]))
-            ke, me = timoshenko_beam(
-                L, E, G, mat.density_kg_m3, area, i_v, i_l, j_t, rail.shear_coeff_lateral,
-                rail.shear_coeff_vertical, e_sc,
-            )
+            if L not in local:
+                local[L] = timoshenko_beam(
+                    L, E, G, mat.density_kg_m3, area, i_v, i_l, j_t, rail.shear_coeff_lateral,
+                    rail.shear_coeff_vertical, e_sc,
+                )
+            ke, me = local[L]
             T = _to_nodes(R, mesh.frames[a], mesh.frames[b])
             dofs = np.concatenate([node_dofs(a), node_dofs(b)])
             K["rail"].add(dofs, T.T @ ke @ T)
@@ -216,10 +229,13 @@ def assemble(params: TrackParameters) -> TrackModel:
     i_horz = h * b_w**3 / 12.0
     j_s = rectangle_torsion_constant(b_w, h)
     kappa = rectangle_shear_coefficient(mat.poisson_ratio)
+    sleeper_local: dict[float, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
     for a, b in mesh.sleeper_elements:
         R = _element_frame(mesh.positions[a], mesh.positions[b], up)
         L = float(np.linalg.norm(mesh.positions[b] - mesh.positions[a]))
-        ke, me = timoshenko_beam(L, E, G, mat.density_kg_m3, a_s, i_vert, i_horz, j_s, kappa, kappa)
+        if L not in sleeper_local:
+            sleeper_local[L] = timoshenko_beam(L, E, G, mat.density_kg_m3, a_s, i_vert, i_horz, j_s, kappa, kappa)
+        ke, me = sleeper_local[L]
         T = _to_nodes(R, mesh.frames[a], mesh.frames[b])
         dofs = np.concatenate([node_dofs(a), node_dofs(b)])
         K["sleeper"].add(dofs, T.T @ ke @ T)
