@@ -59,7 +59,8 @@ def changed_track(ch: TwinChange):  # noqa: ANN201
         parts = ("fastening_clipped", "fastening_unclipped")
         dk += modal_part(tr, sum(m2.K[p] for p in parts) - sum(model.K[p] for p in parts))
         dc += modal_part(tr, sum(m2.C[p] for p in parts) - sum(model.C[p] for p in parts))
-    out = reanalyse(tr, dk, dc) if (ch.track_increments or ch.unclipped) else tr
+    # the changed track is run, never re-analysed again: no rows at the resilient DOFs
+    out = reanalyse(tr, dk, dc, resilient=False) if (ch.track_increments or ch.unclipped) else tr
     if ch.zeta_scale is not None:
         out = dataclasses.replace(out, zeta=out.zeta * ch.zeta_scale(out.omega), damping_matrix=None)
     return out

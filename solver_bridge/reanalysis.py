@@ -65,8 +65,10 @@ def parts_modal(track: ModalTrack, model: TrackModel, matrix: str, parts: tuple[
 
 
 def reanalyse(track: ModalTrack, dk_modal: NDArray[np.float64] | None = None,
-              dc_modal: NDArray[np.float64] | None = None) -> ModalTrack:
-    """The reduced track with modal stiffness and damping increments (n x n, symmetric)."""
+              dc_modal: NDArray[np.float64] | None = None, resilient: bool = True) -> ModalTrack:
+    """The reduced track with modal stiffness and damping increments (n x n, symmetric).
+    ``resilient=False``: without the rows at the resilient DOFs (a track only run, never
+    re-analysed again: their product is ~1 s of the ~3 s)."""
     n = track.n_modes
     w = track.omega
     k = np.diag(w**2)
@@ -85,8 +87,10 @@ def reanalyse(track: ModalTrack, dk_modal: NDArray[np.float64] | None = None,
     zeta = np.maximum(cdiag, 0.0) / (2.0 * omega)
     rs = track.rail_shapes
     rail = np.ascontiguousarray((rs.reshape(-1, n) @ V).reshape(rs.shape))
-    res = None if track.resilient_shapes is None else np.ascontiguousarray(track.resilient_shapes @ V)
+    res = None if track.resilient_shapes is None or not resilient else \
+        np.ascontiguousarray(track.resilient_shapes @ V)
     return dataclasses.replace(track, omega=omega, zeta=zeta, rail_shapes=rail, resilient_shapes=res,
+                               resilient_dofs=track.resilient_dofs if resilient else None,
                                damping_matrix=None)
 
 

@@ -65,3 +65,16 @@ def test_a_parts_projection_is_kept_per_track(base):
     np.testing.assert_array_equal(parts_modal(tr, model, "C", ("pad",)), modal_part(tr, model.C["pad"]))
     other = reanalyse(tr, 0.5 * parts_modal(tr, model, "K", ("pad",)))
     assert not np.allclose(parts_modal(other, model, "K", parts), first)
+
+
+def test_a_track_only_run_keeps_no_resilient_rows(base):
+    from solver_bridge.reanalysis import modal_part, parts_modal, reanalyse
+
+    model, tr = base
+    dk = 0.5 * parts_modal(tr, model, "K", ("pad",))
+    kept, run_only = reanalyse(tr, dk), reanalyse(tr, dk, resilient=False)
+    np.testing.assert_array_equal(kept.rail_shapes, run_only.rail_shapes)
+    np.testing.assert_array_equal(kept.omega, run_only.omega)
+    assert run_only.resilient_shapes is None and run_only.resilient_dofs is None
+    with pytest.raises(ValueError, match="no resilient-DOF rows"):
+        modal_part(run_only, model.K["pad"])
