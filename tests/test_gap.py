@@ -432,6 +432,26 @@ def test_effects_the_twin_models_are_no_candidates_against_it():
         candidates("rig")
 
 
+def _blas_threads() -> int:
+    from threadpoolctl import threadpool_info
+
+    return max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+
+
+def test_the_local_pool_runs_one_blas_thread_per_worker():
+    """The pool fills the cores with workers; their BLAS on one thread each (this
+    process keeps its own)."""
+    from twin.gap.diagnosis import local_executor
+
+    if _blas_threads() < 2:
+        pytest.skip("this process's BLAS already runs one thread: nothing to tell apart")
+    ex = local_executor(2)
+    try:
+        assert [f.result(timeout=120) for f in [ex.submit(_blas_threads) for _ in range(2)]] == [1, 1]
+    finally:
+        ex.shutdown()
+
+
 @pytest.mark.slow
 def test_gap_runs_its_twin_runs_on_a_dask_local_cluster(tmp_path):
     from dask.distributed import LocalCluster

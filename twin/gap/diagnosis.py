@@ -188,11 +188,21 @@ def _features_of_run(cfg: RigConfig, effects: dict[str, dict[str, float]], durat
     return features_of(rec, cfg)
 
 
+def _one_blas_thread() -> None:
+    """A pool worker's BLAS on one thread: the pool already fills the cores, and two
+    workers' spinning BLAS threads each took a core the other's kernel needed (two 4 s
+    effect runs side by side: 46-52 s with the default threads, 39-44 s with one)."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1, user_api="blas")
+
+
 def local_executor(workers: int) -> Executor:
     import multiprocessing as mp
 
     # fork would copy the parent's numba/zenoh threads; spawn starts clean workers
-    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                               initializer=_one_blas_thread)
 
 
 class Runs:
