@@ -38,6 +38,14 @@ def _vtrack(*args: str, cwd: Path, timeout: float) -> subprocess.CompletedProces
     return r
 
 
+def _commit() -> str:
+    """The code a row ran on: the short commit, "+" when the tree differs from it."""
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True,
+                           text=True)
+    return (head.stdout.strip() or "?") + ("+" if dirty.stdout.strip() else "")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--recordings", type=int, default=20)
@@ -60,6 +68,7 @@ def main() -> None:
                 done[r["recording"]] = r
         print(f"checkpoint {args.checkpoint}: {len(done)} recordings done", file=sys.stderr, flush=True)
     t_all = time.perf_counter()
+    code = _commit()
     with tempfile.TemporaryDirectory(prefix="vtrack-self-") as tmp:
         d = Path(tmp)
         for i in range(args.recordings):
@@ -77,7 +86,7 @@ def main() -> None:
             g = json.loads(r.stdout)
             row = {"recording": i, "roughness_seed": rs, "noise_seed": ns, "selected": [c["name"] for c in g["selected"]],
                    "rejected": [c["name"] for c in g["rejected"]], "statement": g["statement"],
-                   "run_s": t_run, "gap_s": g["timing_s"]["total_s"], "twin_runs": g["twin_runs"]}
+                   "run_s": t_run, "gap_s": g["timing_s"]["total_s"], "twin_runs": g["twin_runs"], "commit": code}
             rows.append(row)
             if args.checkpoint is not None:
                 with args.checkpoint.open("a") as fh:
@@ -101,12 +110,13 @@ def main() -> None:
         f"`vtrack gap` wall time on a {args.duration:g} s recording, whole library, 2 local workers: median "
         f"**{np.median([r['gap_s'] for r in rows]):.0f} s**, longest {max(r['gap_s'] for r in rows):.0f} s "
         f"(target at most 5 minutes), {int(np.median([r['twin_runs'] for r in rows]))} twin runs.", "",
-        "| recording | roughness seed | noise seed | selected | rejected | diagnosis | gap wall |",
-        "|---|---|---|---|---|---|---|",
+        "| recording | roughness seed | noise seed | selected | rejected | diagnosis | gap wall | code |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(f"| {r['recording']} | {r['roughness_seed']} | {r['noise_seed']} | {', '.join(r['selected']) or '-'} "
-                     f"| {', '.join(r['rejected']) or '-'} | {r['statement']} | {r['gap_s']:.0f} s |")
+                     f"| {', '.join(r['rejected']) or '-'} | {r['statement']} | {r['gap_s']:.0f} s "
+                     f"| {r.get('commit', '?')} |")
     report(lines, not args.no_write)
 
 
