@@ -203,18 +203,16 @@ def assemble(params: TrackParameters) -> TrackModel:
     M = {p: _Triplets() for p in STEEL_PARTS}
 
     # rail: local y lateral, z vertical -> I_y is the vertical-bending second moment
+    beam = functools.lru_cache(maxsize=None)(timoshenko_beam)  # the ring repeats few element lengths
     beams = _rail_beams(params, mesh)
     for elems, (area, i_v, i_l, j_t, e_sc), _ in beams:
-        local: dict[float, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}  # the ring repeats few lengths
         for a, b in elems:
             R = _element_frame(mesh.positions[a], mesh.positions[b], up)
             L = float(np.linalg.norm(mesh.positions[b] - mesh.positions[a]))
-            if L not in local:
-                local[L] = timoshenko_beam(
-                    L, E, G, mat.density_kg_m3, area, i_v, i_l, j_t, rail.shear_coeff_lateral,
-                    rail.shear_coeff_vertical, e_sc,
-                )
-            ke, me = local[L]
+            ke, me = beam(
+                L, E, G, mat.density_kg_m3, area, i_v, i_l, j_t, rail.shear_coeff_lateral,
+                rail.shear_coeff_vertical, e_sc,
+            )
             T = _to_nodes(R, mesh.frames[a], mesh.frames[b])
             dofs = np.concatenate([node_dofs(a), node_dofs(b)])
             K["rail"].add(dofs, T.T @ ke @ T)
@@ -229,13 +227,10 @@ def assemble(params: TrackParameters) -> TrackModel:
     i_horz = h * b_w**3 / 12.0
     j_s = rectangle_torsion_constant(b_w, h)
     kappa = rectangle_shear_coefficient(mat.poisson_ratio)
-    sleeper_local: dict[float, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
     for a, b in mesh.sleeper_elements:
         R = _element_frame(mesh.positions[a], mesh.positions[b], up)
         L = float(np.linalg.norm(mesh.positions[b] - mesh.positions[a]))
-        if L not in sleeper_local:
-            sleeper_local[L] = timoshenko_beam(L, E, G, mat.density_kg_m3, a_s, i_vert, i_horz, j_s, kappa, kappa)
-        ke, me = sleeper_local[L]
+        ke, me = beam(L, E, G, mat.density_kg_m3, a_s, i_vert, i_horz, j_s, kappa, kappa)
         T = _to_nodes(R, mesh.frames[a], mesh.frames[b])
         dofs = np.concatenate([node_dofs(a), node_dofs(b)])
         K["sleeper"].add(dofs, T.T @ ke @ T)
