@@ -287,3 +287,44 @@ def test_a_local_defect_is_always_tried_at_the_rail_sensors_sleeper(name):
     sl[:, 74] = 9.0
     cand, _ = _submit_local(LIBRARY[name], layout, z, cfg, _Runs(), 2.0)
     assert sorted(cand) == sorted(set(cand)) and lay.sensor_sleeper in cand and len(cand) == 2
+
+
+def test_local_effects_are_sited_on_the_gap_an_everywhere_effect_leaves():
+    # more roughness lifts every sleeper's pass features, most where the rail happens to
+    # be roughest (around sleeper 52); a pad lost at sleeper 43 adds its own local rise.
+    # Sited on the whole gap, the lost pad is tried at 52 and its neighbour (measured, 10 s:
+    # roughness +3.2 dB and a pad lost at 43 came out as roughness alone); sited on what the
+    # fitted roughness leaves, at 43.
+    from solver_bridge.effects import LIBRARY
+    from twin.config import load_config
+    from twin.gap.diagnosis import N_SLEEPER_BANDS, Layout, Response, _submit_local, local_gap
+
+    cfg = load_config(None)
+    n_sl = cfg.track.layout.n_sleepers
+    layout = Layout(["wheel1/dynamometer/Z", "track/s075/rail/Z"], ["wheel1/dynamometer/Z"], n_sl)
+    n = sum(layout.sizes.values())
+    grp = layout.groups()
+    s = np.arange(1, n_sl + 1)
+    profile = np.zeros(n)
+    profile[grp == 0] = 1.0
+    sl = layout.unflat(profile)["sleeper"].reshape(N_SLEEPER_BANDS, -1)  # a view on profile
+    sl[:] = 1.0 + 6.0 * np.exp(-(((s - 52) / 3.0) ** 2))
+    e = LIBRARY["roughness_level"]
+    xs = np.linspace(e.parameters[0].lo, e.parameters[0].hi, 41)
+    resp = Response(e, [{"extra_db": float(x)} for x in xs], np.stack([x / 10 * profile for x in xs]))
+    bump = np.zeros(n)
+    bl = layout.unflat(bump)["sleeper"].reshape(N_SLEEPER_BANDS, -1)
+    bl[:, 42], bl[:, [41, 43]] = 3.0, 1.5
+    rng = np.random.default_rng(5)
+    gA = 0.6 * profile + bump + 0.3 * rng.standard_normal(n)
+    gB = 0.6 * profile + bump + 0.3 * rng.standard_normal(n)
+    one, ok = np.ones(n), np.ones(n, bool)
+    raw, _ = _submit_local(LIBRARY["lost_pad_support"], layout, gA / one, cfg, _Runs(), 2.0)
+    assert 43 not in raw[:2] and 52 in raw[:2]  # the failure this guards against
+    names, z = local_gap({"roughness_level": resp}, gA, one, ok, gB, one, ok, n)
+    assert names == ["roughness_level"]
+    cand, _ = _submit_local(LIBRARY["lost_pad_support"], layout, z, cfg, _Runs(), 2.0)
+    assert cand[0] == 43
+    # nothing fitted everywhere: the gap itself, unchanged
+    names, z = local_gap({}, gA, one, ok, gB, one, ok, n)
+    assert names == [] and np.array_equal(z, gA)

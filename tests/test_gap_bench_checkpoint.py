@@ -137,3 +137,64 @@ def test_below_detection_cases_are_scored_apart():
     assert s["per_effect_alone_detectable"][e] is None  # none of them held anything to find
     assert s["below_detection"][e] == sum(1 for c in lib if c["truth"] == [e])
     assert s["false_attribution_below_detection"] == pytest.approx(1 / len(lib))
+
+
+def test_a_combination_is_detectable_only_where_each_of_its_effects_is():
+    # a heavier guiding block leaves a 7 sigma signature; beside it a lost pad leaves
+    # nothing (measured, 10 s: guiding block + lost pad + missing clip gave the guiding
+    # block alone, counted "detectable" on the joint signature)
+    from twin.gap.blind import case_detectability, summarise
+    from twin.gap.diagnosis import Layout
+
+    lay = Layout(["wheel1/dynamometer/Z", "track/s075/rail/Z"], ["wheel1/dynamometer/Z"], 100)
+    grp = lay.groups()
+    n = grp.size
+    base = np.random.default_rng(4).standard_normal(n)
+    block = np.zeros(n)
+    block[np.flatnonzero(grp == 0)[:3]] = 7.0
+    pad = np.zeros(n)
+    pad[np.flatnonzero(grp == 2)[42]] = 0.5
+    signature = {(): 0.0, ("guiding_block_mass",): pad, ("lost_pad_support",): block,
+                 ("guiding_block_mass", "lost_pad_support"): 0.0}
+    truth = ["guiding_block_mass", "lost_pad_support"]
+    case = _diag(lay, base + block + pad, z_report=4.0)
+    asked = []
+
+    def without(off):
+        asked.append(off)
+        return _diag(lay, base + signature[off], z_report=4.0)
+
+    r = case_detectability(case, without, truth)
+    assert asked == [tuple(truth), ("guiding_block_mass",), ("lost_pad_support",)]
+    assert r["signature_max_z"] == pytest.approx(7.0)  # the joint signature is plain
+    assert r["detectable_effects"] == ["guiding_block_mass"] and r["detectable"] is False
+    assert r["signature_each"]["lost_pad_support"]["max_z"] == pytest.approx(0.5)
+    # a single effect is recorded once without it
+    asked.clear()
+    r1 = case_detectability(_diag(lay, base + block, z_report=4.0), without, ["guiding_block_mass"])
+    assert asked == [("guiding_block_mass",)] and r1["detectable"] is True
+    # scored below detection: the guiding block found is the detectable part, right; the
+    # pad named too is fine (it is there); another effect is not
+    cfg = load_config(None)
+    c = next(c for c in draw_cases(N, SEED, cfg) if c["kind"] == "library")
+    rows = [{**_done_row(c), **r, "truth": truth, "selected": sel, "correct": sel == truth}
+            for sel in (["guiding_block_mass"], truth, [], ["guiding_block_mass", "roughness_level"])]
+    s = summarise(rows, SEED, DUR, 1.0)
+    assert s["detectable_part_right_below_detection"] == pytest.approx(2 / 4)
+    assert s["false_attribution_below_detection"] == pytest.approx(1 / 4)
+
+
+def test_a_local_effect_at_another_sleeper_is_not_found():
+    # roughness +3.2 dB and a pad lost at sleeper 43, measured: the pad "found" at 52,
+    # where the rail's own roughness is high - the right name at the wrong place
+    from twin.gap.blind import is_right
+
+    truth = {"roughness_level": {"extra_db": 3.18}, "lost_pad_support": {"sleeper": 43.0}}
+    fit = {"roughness_level": {"extra_db": 3.0}}
+    assert not is_right(truth, {**fit, "lost_pad_support": {"sleeper": 52.0}}, 100)
+    assert is_right(truth, {**fit, "lost_pad_support": {"sleeper": 44.0}}, 100)  # its neighbour shares the rise
+    assert not is_right(truth, fit, 100)
+    assert not is_right(truth, {**fit, "lost_pad_support": {"sleeper": 43.0}, "wheel_damping": {"damping_ratio": 0.05}}, 100)
+    # across the ring's seam
+    assert is_right({"missing_clip": {"sleeper": 1.0}}, {"missing_clip": {"sleeper": 100.0}}, 100)
+    assert is_right({}, {}, 100) and not is_right({}, {"roughness_level": {"extra_db": 3.0}}, 100)

@@ -815,8 +815,9 @@ def cmd_gap_bench(args: argparse.Namespace) -> int:
             print(f"below detection (the planted effects left no cell nor length beyond the report's threshold): "
                   + ", ".join(f"{n} {k}" for n, k in below.items())
                   + f"{', ' if below else ''}combinations {s['below_detection_combined']}; over the detectable cases: "
-                  f"all effects right {f(s['all_effects_right_detectable'])}, alone: {det}; another effect named below "
-                  f"detection {f(s['false_attribution_below_detection'])}")
+                  f"all effects right {f(s['all_effects_right_detectable'])}, alone: {det}; below detection, the "
+                  f"detectable effects found and nothing else {f(s.get('detectable_part_right_below_detection'))}, "
+                  f"another effect named {f(s['false_attribution_below_detection'])}")
     return EXIT_OK
 
 

@@ -8,8 +8,9 @@ preload or speed than the file states, a wrong channel gain, mains hum, swapped 
 and the rail sensor's mounting resonance). The "measured" recording goes through the
 whole instrument chain with its noise, is written as an MCAP rig recording that names
 no effect, read back and diagnosed with everything withheld. A library case is right
-when every effect in it is selected and none extra; a none or outside case when no
-effect is selected (a finding is fine). Shares: ``NONE_SHARE``, ``OUTSIDE_SHARE``,
+when every effect in it is selected and none extra, a local one within
+``SITE_TOLERANCE`` sleepers of its site; a none or outside case when no effect is
+selected (a finding is fine). Shares: ``NONE_SHARE``, ``OUTSIDE_SHARE``,
 ``COMBINED_SHARE``; every candidate alone as often as the others.
 
 A library case also says whether its effects left anything to find (:func:`detectability`):
@@ -18,8 +19,12 @@ the difference of the two held-out gaps is the planted effects' own signature in
 diagnosis's sigmas. Where no cell of it reaches the report's threshold and neither does
 its length (the best a matched filter along the true response could do), the data hold
 no gap the diagnosis may name: the case is "below detection", and the right answer is
-no effect, or the true one - never another. The scores are given over all library cases
-and over the detectable ones, with the count below detection per effect.
+no effect, or the true one - never another. A combination is recorded once more per
+effect with only that one off: its signature beside the others (a heavier guiding block
+can leave a lost pad nothing to show); the combination is detectable when each of its
+effects is, and below detection the right answer holds every detectable effect and no
+effect that is not in the data. The scores are given over all library cases and over
+the detectable ones, with the count below detection per effect.
 """
 
 from __future__ import annotations
@@ -47,6 +52,30 @@ LIBRARY_KIND = "library"
 NONE_SHARE = 0.15
 OUTSIDE_SHARE = 0.25
 COMBINED_SHARE = 0.35
+
+
+# a local effect counts as found within this many sleepers of its site (a rail dip's
+# response starts at the next sleeper, a lost pad's neighbours share its rise)
+SITE_TOLERANCE = 1
+
+
+def _ring_distance(a: float, b: float, n: int) -> float:
+    """Sleepers between two sleeper numbers on a ring of ``n``."""
+    d = abs(a - b) % n
+    return float(min(d, n - d))
+
+
+def is_right(truth: dict[str, dict[str, float]], fitted: dict[str, dict[str, float]], n_sleepers: int) -> bool:
+    """Every effect of the case selected and none extra (an empty truth: none at all), a
+    local one within ``SITE_TOLERANCE`` sleepers of its own site."""
+    if sorted(fitted) != sorted(truth):
+        return False
+    for n, th in fitted.items():
+        if LIBRARY[n].local:
+            site = LIBRARY[n].parameters[0].name
+            if _ring_distance(th[site], truth[n][site], n_sleepers) > SITE_TOLERANCE:
+                return False
+    return True
 
 
 def _joint_condition(cfg: RigConfig, th: dict[str, float]) -> RigConfig:
@@ -310,17 +339,21 @@ def run_blind_check(cfg: RigConfig, n_cases: int, seed: int, duration_s: float =
                        "held_out_shrinkage": d.shrinkage_held, "wall_s": time.perf_counter() - t,
                        "unexplained": d.unexplained[:6]}
                 if case["kind"] == LIBRARY_KIND:
-                    # the same recording with the effects off: what the effects themselves left
-                    qpath = Path(tmp) / f"case{case['case']}_without.mcap"
-                    say(f"{head}: recording it again with its effects off (detectability)")
-                    make_measured(cfg, {**case, "effects": {}}, duration_s, qpath, baseline)
-                    d0 = diagnose(load_record(qpath), cfg, effect_names=[], session=sess)
-                    qpath.unlink()
-                    cell, length = detectability(d, d0, all(LIBRARY[n].local for n in truth))
-                    row.update(signature_max_z=cell, signature_length_z=length,
-                               detectable=bool(max(cell, length) >= d.z_report))
-                # right: every effect in the data found and none extra (none / outside: none at all)
-                row["correct"] = sel == truth
+                    # the same recording with each effect off (and, for a combination, all of
+                    # them): what each effect itself left beside the others
+                    def without(off: tuple[str, ...], case=case, head=head, tmp=tmp):  # noqa: ANN001, ANN202
+                        qpath = Path(tmp) / f"case{case['case']}_without.mcap"
+                        say(f"{head}: recording it again without {', '.join(off)} (detectability)")
+                        make_measured(cfg, {**case, "effects": {k: v for k, v in case["effects"].items()
+                                                                if k not in off}}, duration_s, qpath, baseline)
+                        d0 = diagnose(load_record(qpath), cfg, effect_names=[], session=sess)
+                        qpath.unlink()
+                        return d0
+
+                    row.update(case_detectability(d, without, truth))
+                # right: every effect in the data found and none extra (none / outside: none at all),
+                # a local one at its own sleeper (within SITE_TOLERANCE)
+                row["correct"] = is_right(case["effects"], row["fitted"], cfg.track.layout.n_sleepers)
                 if row["correct"] and truth:
                     errs = {}
                     for c in d.selected:
@@ -329,7 +362,7 @@ def run_blind_check(cfg: RigConfig, n_cases: int, seed: int, duration_s: float =
                             if p.name == "phase_rad":
                                 errs[f"{c.name}.{p.name}"] = abs((a - b + math.pi / 2) % math.pi - math.pi / 2) / math.pi
                             elif p.discrete:
-                                errs[f"{c.name}.{p.name}"] = abs(a - b)
+                                errs[f"{c.name}.{p.name}"] = _ring_distance(a, b, cfg.track.layout.n_sleepers)
                             else:
                                 errs[f"{c.name}.{p.name}"] = abs(a - b) / (p.hi - p.lo)
                     row["param_error"] = errs
@@ -343,6 +376,20 @@ def run_blind_check(cfg: RigConfig, n_cases: int, seed: int, duration_s: float =
         sess.close()
     rows.sort(key=lambda r: r["case"])
     return {**summarise(rows, seed, duration_s, wall_before + time.perf_counter() - t0, baseline), "bench": key}
+
+
+def case_detectability(d: Any, without: Callable[[tuple[str, ...]], Any], truth: list[str]) -> dict[str, Any]:  # noqa: ANN401
+    """The row's detectability fields: the signature of all the case's effects (its
+    diagnosis ``d`` against ``without(truth)``, the same recording with them off) and,
+    for a combination, of each effect beside the others (against ``without((name,))``).
+    A combination is detectable when each of its effects is."""
+    offs = [tuple(truth)] + ([(n,) for n in truth] if len(truth) > 1 else [])
+    sig = {", ".join(off): detectability(d, without(off), all(LIBRARY[n].local for n in off)) for off in offs}
+    cell, length = sig[", ".join(truth)]
+    each = {n: bool(max(sig[n]) >= d.z_report) for n in truth}
+    return {"signature_max_z": cell, "signature_length_z": length,
+            "signature_each": {k: {"max_z": v[0], "length_z": v[1]} for k, v in sig.items()},
+            "detectable_effects": [n for n in truth if each[n]], "detectable": all(each.values())}
 
 
 def detectability(case_diag: Any, without_diag: Any, local: bool) -> tuple[float, float]:  # noqa: ANN401
@@ -399,6 +446,10 @@ def summarise(rows: list[dict[str, Any]], seed: int, duration_s: float, wall_s: 
         "below_detection_combined": sum(1 for r in below if len(r["truth"]) > 1),
         # below detection, an effect named that is not in the data (the true one is fine)
         "false_attribution_below_detection": (sum(1 for r in below if set(r["selected"]) - set(r["truth"])) / len(below))
+        if below else None,
+        # below detection: every effect that left a signature found, none that is not there
+        "detectable_part_right_below_detection": (sum(1 for r in below if set(r.get("detectable_effects", []))
+                                                      <= set(r["selected"]) <= set(r["truth"])) / len(below))
         if below else None,
         "false_attribution_rate": (sum(1 for r in neg if r["selected"]) / len(neg)) if neg else None,
         "false_attribution_by_kind": {k: sum(1 for r in neg if r["selected"] and

@@ -340,6 +340,8 @@ class Diagnosis:
     rejected: list[Candidate] = field(default_factory=list)  # selected by score, then refused by the rule
     statement: str = ""  # the diagnosis in one sentence (explained / partly explained / unexplained)
     z_report: float = Z_SIGNIFICANT  # |z| above which "where" and "unexplained" name a cell (report_threshold)
+    # the effects acting everywhere whose fit was taken off the gap before the local effects were sited
+    local_sited_after: list[str] = field(default_factory=list)
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -362,6 +364,7 @@ class Diagnosis:
             "rejected": [c.as_dict() for c in self.rejected],
             "statement": self.statement,
             "acceptance_rule": ACCEPT_RULE,
+            "local_effects_sited_after": self.local_sited_after,
         }
 
 
@@ -664,9 +667,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         # responses ---------------------------------------------------------------------
         t1 = time.perf_counter()
         responses: dict[str, Response] = {}
-        # local effects: sited from the fit half's gap, submitted first so the pool runs them meanwhile
         local = [n for n in names if LIBRARY[n].local]
-        local_keys = {n: _submit_local(LIBRARY[n], layout, zA, cfg, runs, Ds) for n in local}
         for n in names:
             e = LIBRARY[n]
             if e.kind == "sensor":
@@ -699,31 +700,22 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
                 dk = ([np.zeros_like(deltas[0])] if off is not None else []) + deltas
                 xs = np.linspace(p.lo, p.hi, GRID)
                 responses[n] = Response(e, [{p.name: float(x)} for x in xs], _interp_delta(xk, dk, xs))
+        nB = int(np.sum(okB))
+        # local effects are sited on the fit half's gap that is left once the effects acting
+        # everywhere are fitted: more roughness or a heavier guiding block lifts every
+        # sleeper's pass features and buries a lost pad's or a clip's local rise (10 s,
+        # roughness +3.2 dB with a pad lost at sleeper 43: sited at 52 on the whole gap)
+        sited_after, zA_local = local_gap(responses, gA, sA, okA, gB, sB, okB, nB)
+        local_keys = {n: _submit_local(LIBRARY[n], layout, zA_local, cfg, runs, Ds) for n in local}
         for n in local:
             responses[n] = _local_response(LIBRARY[n], layout, runs, base0_s, *local_keys[n])
         timing["responses_s"] = time.perf_counter() - t1
-        say(f"responses: {len(responses)} effects")
+        say(f"responses: {len(responses)} effects" + (f" (local ones sited after {', '.join(sited_after)})"
+                                                      if sited_after and local else ""))
 
         # selection -------------------------------------------------------------------
         t2 = time.perf_counter()
-        nB = int(np.sum(okB))
-        selected: list[Candidate] = []
-        chosen_delta = np.zeros_like(mu)
-        ranking: list[Candidate] = []
-        for _round in range(MAX_EFFECTS):
-            cands = []
-            for n, resp in responses.items():
-                if any(c.name == n for c in selected):
-                    continue
-                cands.append(_fit(resp, gA - chosen_delta, sA, okA, gB - chosen_delta, sB, okB, nB))
-            cands.sort(key=lambda c: -c.score)
-            if not ranking:
-                ranking = cands
-            if not cands or cands[0].score < MIN_SCORE:
-                break
-            best = cands[0]
-            selected.append(best)
-            chosen_delta = chosen_delta + np.nan_to_num(responses[best.name].at(best.params))
+        selected, ranking, _d = _select(responses, gA, sA, okA, gB, sB, okB, nB)
         timing["selection_s"] = time.perf_counter() - t2
 
         # verification: the twin re-run with the selected effects -----------------------
@@ -799,10 +791,42 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
                          twin_after, charac, okB, findings, view, rejected,
                          "no effect fitted: the data's operating condition is not the file's (see the checks)"
                          if any(f.blocks_fitting for f in findings) else statement(selected, unexplained, where),
-                         z_rep)
+                         z_rep, sited_after)
     finally:
         if session is None:
             sess.close()
+
+
+def _select(responses: dict[str, Response], gA, sA, okA, gB, sB, okB, nB: int  # noqa: ANN001
+            ) -> tuple[list[Candidate], list[Candidate], NDArray[np.float64]]:
+    """Forward selection: the best-scoring effect on the gap left by those already
+    chosen, while it scores ``MIN_SCORE`` (at most ``MAX_EFFECTS``). Returns the selected,
+    the first round's ranking and the sum of the selected responses."""
+    selected: list[Candidate] = []
+    chosen_delta = np.zeros_like(gA)
+    ranking: list[Candidate] = []
+    for _round in range(MAX_EFFECTS):
+        cands = [_fit(resp, gA - chosen_delta, sA, okA, gB - chosen_delta, sB, okB, nB)
+                 for n, resp in responses.items() if all(c.name != n for c in selected)]
+        cands.sort(key=lambda c: -c.score)
+        if not ranking:
+            ranking = cands
+        if not cands or cands[0].score < MIN_SCORE:
+            break
+        best = cands[0]
+        selected.append(best)
+        chosen_delta = chosen_delta + np.nan_to_num(responses[best.name].at(best.params))
+    return selected, ranking, chosen_delta
+
+
+def local_gap(responses: dict[str, Response], gA, sA, okA, gB, sB, okB, nB: int  # noqa: ANN001
+              ) -> tuple[list[str], NDArray[np.float64]]:
+    """The fit half's gap (in sigmas) local effects are sited on: what is left after the
+    forward selection over ``responses`` (the effects acting everywhere), and the names
+    it took off (none: the gap as it is)."""
+    pre, _r, d = _select(responses, gA, sA, okA, gB, sB, okB, nB)
+    s = np.where(okA, sA, 1.0)
+    return [c.name for c in pre], np.where(okA, (gA - (d if pre else 0.0)) / s, 0.0)
 
 
 def _fit(resp: Response, gA, sA, okA, gB, sB, okB, nB: int) -> Candidate:  # noqa: ANN001
