@@ -93,7 +93,10 @@ def main() -> None:
     ap.add_argument("--sites", default="75,30")
     args = ap.parse_args()
     from twin.config import load_config
-    from twin.gap.features import BAND_CENTRES_HZ, SLEEPER_BANDS_HZ
+    from twin.gap.features import BAND_CENTRES_HZ, SLEEPER_AXES
+    from twin.gap.features import SLEEPER_BANDS_HZ as ALL_BANDS
+
+    SLEEPER_BANDS_HZ = tuple(b for b, ax in zip(ALL_BANDS, SLEEPER_AXES) if ax == "Z")  # the vertical force's
 
     cfg = load_config(None)
     sensor = cfg.track.layout.sensor_sleeper

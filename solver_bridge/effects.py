@@ -180,7 +180,8 @@ LIBRARY: dict[str, Effect] = {e.name: e for e in (
            (Parameter("sleeper", "1", 1.0, 100.0, "the clipped sleeper whose clip is missing", discrete=True,
                       sites="clipped"),),
            "A fastening clip is missing: that rail seat has the unclipped stiffness (modal reanalysis).",
-           "Fz near 1.6-6 kHz while the wheels pass that sleeper (local on the ring)"),
+           "Fy at sleeper passing (5-60 Hz, +1 to +3 dB) and Fz near 1.6-6 kHz while the wheels pass that sleeper "
+           "(local on the ring)"),
     Effect("guiding_block_mass", 8, "physics",
            (Parameter("extra_mass_kg", "kg", 3.0, 15.0, "guiding-block mass beyond the twin's (wheel.guiding_block_mass_kg)",
                       off=0.0),),
@@ -231,8 +232,8 @@ LIBRARY: dict[str, Effect] = {e.name: e for e in (
                       sites="sleepers"),),
            "A local defect on the ring: a sleeper that has lost its pad support (a hanging sleeper): its pad "
            "keeps 5 % of its stiffness and damping (modal reanalysis).",
-           "Fz and rail Z below ~1 kHz (a softer, lower-frequency support) while the wheels pass that sleeper "
-           "(local on the ring)"),
+           "Fy at sleeper passing (5-60 Hz, 2-13 dB either way) and Fz and rail Z below ~1 kHz (a softer, "
+           "lower-frequency support) while the wheels pass that sleeper (local on the ring)"),
     Effect("roughness_level", 12, "physics",
            (Parameter("extra_db", "dB", 2.0, 10.0, "roughness level above the modelled one", off=0.0),),
            "The combined wheel/rail roughness is higher than modelled: more high-frequency force content.",

@@ -137,7 +137,9 @@ def test_missing_clip_is_local(cfg, base):
     # a clipped sleeper wheel 2 (starting at sleeper 51) passes within the run
     s = next(c for c in cfg.track.layout.clipped_sleepers if c >= 60)
     d, _, _ = _delta(cfg, base, "missing_clip", {"sleeper": float(s)})
-    sl = np.nan_to_num(d["sleeper"].reshape(3, -1)[1:])  # the two bands above 1.6 kHz
+    from twin.gap.diagnosis import N_SLEEPER_BANDS
+
+    sl = np.nan_to_num(d["sleeper"].reshape(N_SLEEPER_BANDS, -1)[1:3])  # the two vertical bands above 1.6 kHz
     near = np.abs(sl[:, s - 2:s + 1]).max()
     far = np.abs(np.delete(sl, np.r_[s - 4:s + 3], axis=1)).max()
     assert near > 2.0 and far < 0.5 * near
@@ -221,11 +223,42 @@ def test_wheelset_flexibility_is_a_lateral_peak(cfg, base):
 def test_local_defects_show_where_they_are(cfg, base, name, theta):
     # wheel 2 (starting at sleeper 51) passes sleeper 62 within the run
     d, _, _ = _delta(cfg, base, name, theta)
-    low = np.nan_to_num(d["sleeper"].reshape(3, -1)[0])  # the vertical force 60-600 Hz, sleeper by sleeper
+    from twin.gap.diagnosis import N_SLEEPER_BANDS
+
+    low = np.nan_to_num(d["sleeper"].reshape(N_SLEEPER_BANDS, -1)[0])  # the vertical force 60-600 Hz, sleeper by sleeper
     s = int(theta["sleeper"])
     near = np.abs(low[s - 2:s + 1]).max()  # sleepers s-1 .. s+1
     far = np.abs(np.delete(low, np.r_[s - 4:s + 6])).max()
     assert near > 2.0 and far < 0.5 * near, (near, far)
+
+
+@pytest.mark.slow
+def test_a_hanging_sleeper_and_a_missing_clip_show_in_the_lateral_sleeper_passing_force():
+    # away from the rail sensor the vertical force hardly tells a lost pad or a missing
+    # clip from another rail roughness; the lateral force at sleeper passing (5-60 Hz)
+    # does: the creep force on a rail whose lateral support changed there (measured, 10 s,
+    # default rig: 2-13 dB at the site against 0.3 dB between roughness realisations)
+    from twin.gap.diagnosis import N_SLEEPER_BANDS, features_of
+    from twin.gap.features import SLEEPER_AXES, SLEEPER_BANDS_HZ
+    from twin.gap.twin_run import twin_record
+
+    j = next(i for i, (ax, b) in enumerate(zip(SLEEPER_AXES, SLEEPER_BANDS_HZ)) if ax == "Y" and b[1] <= 60.0)
+    cfg = load_config(None)
+
+    def lateral(effects, seed):
+        rec, _ = twin_record(cfg, effects, 4.0, seed, noise_seed=11)
+        return features_of(rec, cfg).combine()["sleeper"].reshape(N_SLEEPER_BANDS, -1)[j]
+
+    base = lateral({}, 3)
+    other = lateral({}, 4)  # another rail roughness: what the line does without a defect
+    # past the first sleepers, passed as the run starts: the sleeper-by-sleeper scatter of the line
+    scatter = np.nanstd((other - base)[10:]) / np.sqrt(2)
+    for name, k in (("missing_clip", 61), ("lost_pad_support", 62)):
+        d = np.nan_to_num(lateral({name: {"sleeper": float(k)}}, 3) - base)
+        near = np.abs(d[k - 3:k + 2]).max()  # sleepers k-2 .. k+2
+        # a clip fewer also shifts the ring's lateral modes a little, all round (4 s: 1.2 dB at most)
+        far = np.abs(np.delete(d, np.r_[0:10, k - 8:k + 8])).max()
+        assert near > 1.5 and near > 1.5 * far and near > 4 * scatter, (name, near, far, scatter)
 
 
 def test_a_local_effect_takes_a_sleeper_of_the_ring():

@@ -39,7 +39,8 @@ from twin.config import RigConfig
 from solver_bridge.effects import (BASELINE_PUBLISHED, BASELINE_TWIN, LIBRARY, Effect, Parameter, candidates,
                                    check_baseline, effect)
 from recordings.compare import nominal_centre_hz
-from twin.gap.features import BAND_CENTRES_HZ, N_SECTORS, SLEEPER_BANDS_HZ, SegmentFeatures, segment_features
+from twin.gap.features import (BAND_CENTRES_HZ, N_SECTORS, SLEEPER_AXES, SLEEPER_BANDS_HZ, SegmentFeatures,
+                               segment_features)
 
 N_SLEEPER_BANDS = len(SLEEPER_BANDS_HZ)
 from twin.gap.record import Record, RecordError
@@ -419,10 +420,11 @@ def _describe_cells(layout: Layout, mask: NDArray[np.bool_], z: NDArray[np.float
         sec = np.flatnonzero(u["ring"][i] > 0)
         if sec.size:
             out.append(f"{ch} mean force along the ring, sectors {', '.join(str(s + 1) for s in sec)} of {N_SECTORS}")
-    for j, (lo, hi) in enumerate(SLEEPER_BANDS_HZ):
+    for j, ((lo, hi), ax) in enumerate(zip(SLEEPER_BANDS_HZ, SLEEPER_AXES)):
         sl = np.flatnonzero(u["sleeper"][j * layout.n_sleepers:(j + 1) * layout.n_sleepers] > 0)
         if sl.size:
-            out.append(f"vertical force {lo / 1e3:g}-{hi / 1e3:g} kHz at sleepers {', '.join(str(s + 1) for s in sl[:12])}"
+            out.append(f"{'vertical' if ax == 'Z' else 'lateral'} force {lo / 1e3:g}-{hi / 1e3:g} kHz at sleepers "
+                       f"{', '.join(str(s + 1) for s in sl[:12])}"
                        + (" ..." if sl.size > 12 else ""))
     return out
 

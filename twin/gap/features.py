@@ -12,10 +12,12 @@ subset of segments (the fit half, the held-out half) gives its own estimate.
   centred on the same pass-by below; a pass-by belongs to the segment holding its
   centre): between pass-bys the rail at the sensor hardly moves, and whole-segment
   levels would only measure how close the wheels happened to be.
-- ``sleeper``: level (dB re 1 N^2) of the vertical dynamometer force in three bands
-  (60-600 Hz, 1.6-3.2 and 3.2-6 kHz) while a wheel is within half a span of each
-  sleeper, both wheels pooled: where a local cause shows (a dip or a hanging sleeper
-  low, a missing clip high).
+- ``sleeper``: level (dB re 1 N^2) of the dynamometer force while a wheel is within
+  half a span of each sleeper, both wheels pooled, in four bands: vertical 60-600 Hz,
+  1.6-3.2 and 3.2-6 kHz, and lateral 5-60 Hz (sleeper passing): where a local cause
+  shows (a dip or a hanging sleeper low, a missing clip high; a hanging sleeper or a
+  missing clip in the lateral force's sleeper-passing line, which the roughness hardly
+  moves).
 """
 
 from __future__ import annotations
@@ -36,9 +38,15 @@ N_SECTORS = 16
 # a sector mean over fewer samples than this share of a typical sector's (in the same
 # set of segments) is a few milliseconds of the dynamics, not a mean force: left out
 RING_MIN_SHARE = 0.25
-# the vertical force sleeper by sleeper: a local cause of the track below 1 kHz (a dip,
-# a hanging sleeper: the wheel's P2 response) and above 1.6 kHz (a missing clip)
-SLEEPER_BANDS_HZ = ((60.0, 600.0), (1600.0, 3200.0), (3200.0, 6000.0))
+# the force sleeper by sleeper: vertical below 1 kHz (a dip, a hanging sleeper: the
+# wheel's P2 response) and above 1.6 kHz (a missing clip); lateral at sleeper passing,
+# 5-60 Hz, where a hanging sleeper or a missing clip changes the rail's lateral support
+# under the creep force, a line the roughness hardly moves (10 s: a pad lost at sleeper
+# 43 -7 to -13 dB there, a clip missing at 30 +1 to +2.5 dB, against 0.3 dB between two
+# rail roughness realisations; their vertical force moves by 0.3-3 dB against 0.5-2 dB;
+# BENCHMARKS "Where a local defect shows")
+SLEEPER_BANDS_HZ = ((60.0, 600.0), (1600.0, 3200.0), (3200.0, 6000.0), (5.0, 60.0))
+SLEEPER_AXES = ("Z", "Z", "Z", "Y")  # the dynamometer axis of each sleeper band
 BAND_CENTRES_HZ = np.array([10 ** (k / 10) for k in range(14, 41)])  # 25 Hz .. 10 kHz
 BAND_EDGES_HZ = np.column_stack([BAND_CENTRES_HZ * 2 ** (-1 / 6), BAND_CENTRES_HZ * 2 ** (1 / 6)])
 NPERSEG = 2048
@@ -184,9 +192,9 @@ def segment_features(rec: Record, circumference_m: float, n_sleepers: int, senso
                 ring_sum[:, i] = np.bincount(flat, w_edge * rec.channels[c][: nseg * L],
                                              nseg * N_SECTORS).reshape(nseg, N_SECTORS)
                 ring_n[:, i] = cnt
-        z = rec.channels[f"wheel{k}/dynamometer/Z"]
         s = np.clip(rec.sleeper[k][: nseg * L], 1, n_sleepers) - 1
-        for j, so in enumerate(sos):
+        for j, (so, ax) in enumerate(zip(sos, SLEEPER_AXES)):
+            z = rec.channels[f"wheel{k}/dynamometer/{ax}"]
             hp = signal.sosfiltfilt(so, z - z.mean())[: nseg * L]
             flat = seg_of * (nb * n_sleepers) + j * n_sleepers + s
             sl_sum[:, k - 1] += np.bincount(flat, w_edge * hp**2, nseg * nb * n_sleepers).reshape(nseg, -1)

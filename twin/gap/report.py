@@ -14,7 +14,7 @@ import numpy as np
 from recordings.compare import band_label
 from twin.gap.diagnosis import ACCEPT_RULE, Z_SIGNIFICANT, Diagnosis
 from solver_bridge.effects import LIBRARY
-from twin.gap.features import BAND_CENTRES_HZ, N_SECTORS, SLEEPER_BANDS_HZ
+from twin.gap.features import BAND_CENTRES_HZ, N_SECTORS, SLEEPER_AXES, SLEEPER_BANDS_HZ
 
 
 def _plt():  # noqa: ANN202
@@ -91,10 +91,10 @@ def _ring(path: Path, d: Diagnosis) -> None:
     axs[0].set_ylabel("mean lateral force [N]")
     axs[0].legend(fontsize=6)
     zs = passed_sleeper_z(d)
-    for j, (lo, hi) in enumerate(SLEEPER_BANDS_HZ):
+    for j, ((lo, hi), ax) in enumerate(zip(SLEEPER_BANDS_HZ, SLEEPER_AXES)):
         n_passed = int(np.isfinite(zs[j]).sum())
         axs[1].plot(np.arange(1, lay.n_sleepers + 1), zs[j], ".-", ms=4,
-                    label=f"Fz {lo / 1e3:g}-{hi / 1e3:g} kHz ({n_passed} sleepers passed)")
+                    label=f"F{ax.lower()} {lo / 1e3:g}-{hi / 1e3:g} kHz ({n_passed} sleepers passed)")
     axs[1].axhline(Z_SIGNIFICANT, color="k", lw=0.5)
     axs[1].axhline(-Z_SIGNIFICANT, color="k", lw=0.5)
     axs[1].set_xlim(0.5, lay.n_sleepers + 0.5)
