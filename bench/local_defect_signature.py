@@ -23,6 +23,9 @@ from pathlib import Path
 import numpy as np
 from scipy import signal
 
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # bench/sensors.py would shadow the package
+
 BANDS_HZ = ((5.0, 60.0), (60.0, 600.0), (600.0, 1600.0), (1600.0, 3200.0), (3200.0, 6000.0))
 EDGE_S = 0.05
 
