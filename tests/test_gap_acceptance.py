@@ -291,8 +291,8 @@ def test_a_local_defect_is_always_tried_at_the_rail_sensors_sleeper(name):
 
 def test_local_effects_are_sited_on_the_gap_an_everywhere_effect_leaves():
     # more roughness lifts every sleeper's pass features, most where the rail happens to
-    # be roughest (around sleeper 52); a pad lost at sleeper 43 adds its own local rise.
-    # Sited on the whole gap, the lost pad is tried at 52 and its neighbour (measured, 10 s:
+    # be roughest (around sleepers 30 and 52); a pad lost at sleeper 43 adds its own local
+    # rise. Sited on the whole gap, the lost pad is tried at the rough places (measured, 10 s:
     # roughness +3.2 dB and a pad lost at 43 came out as roughness alone); sited on what the
     # fitted roughness leaves, at 43.
     from solver_bridge.effects import LIBRARY
@@ -308,7 +308,7 @@ def test_local_effects_are_sited_on_the_gap_an_everywhere_effect_leaves():
     profile = np.zeros(n)
     profile[grp == 0] = 1.0
     sl = layout.unflat(profile)["sleeper"].reshape(N_SLEEPER_BANDS, -1)  # a view on profile
-    sl[:] = 1.0 + 6.0 * np.exp(-(((s - 52) / 3.0) ** 2))
+    sl[:] = 1.0 + 6.0 * np.exp(-(((s - 52) / 3.0) ** 2)) + 6.0 * np.exp(-(((s - 30) / 3.0) ** 2))
     e = LIBRARY["roughness_level"]
     xs = np.linspace(e.parameters[0].lo, e.parameters[0].hi, 41)
     resp = Response(e, [{"extra_db": float(x)} for x in xs], np.stack([x / 10 * profile for x in xs]))
@@ -320,7 +320,7 @@ def test_local_effects_are_sited_on_the_gap_an_everywhere_effect_leaves():
     gB = 0.6 * profile + bump + 0.3 * rng.standard_normal(n)
     one, ok = np.ones(n), np.ones(n, bool)
     raw, _ = _submit_local(LIBRARY["lost_pad_support"], layout, gA / one, cfg, _Runs(), 2.0)
-    assert 43 not in raw[:2] and 52 in raw[:2]  # the failure this guards against
+    assert sorted(raw[:2]) == [30, 52]  # the failure this guards against
     names, z = local_gap({"roughness_level": resp}, gA, one, ok, gB, one, ok, n)
     assert names == ["roughness_level"]
     cand, _ = _submit_local(LIBRARY["lost_pad_support"], layout, z, cfg, _Runs(), 2.0)
@@ -328,3 +328,47 @@ def test_local_effects_are_sited_on_the_gap_an_everywhere_effect_leaves():
     # nothing fitted everywhere: the gap itself, unchanged
     names, z = local_gap({}, gA, one, ok, gB, one, ok, n)
     assert names == [] and np.array_equal(z, gA)
+
+
+def test_two_local_gaps_each_get_a_site_not_the_neighbours_of_the_stronger():
+    # a clip missing at 81 and a pad lost at 60 (10 s): the clip's gap spans 80-82, and
+    # the pad's two sites went to 81's neighbours - its own gap at 59-60 left unexplained
+    from solver_bridge.effects import LIBRARY
+    from twin.config import load_config
+    from twin.gap.diagnosis import N_SLEEPER_BANDS, Layout, _submit_local
+
+    cfg = load_config(None)
+    lay = cfg.track.layout
+    layout = Layout(["wheel1/dynamometer/Z", "track/s075/rail/Z"], ["wheel1/dynamometer/Z"], lay.n_sleepers)
+    z = np.zeros(sum(layout.sizes.values()))
+    sl = layout.unflat(z)["sleeper"].reshape(N_SLEEPER_BANDS, -1)
+    sl[:, 79], sl[:, 80], sl[:, 81] = 4.0, 6.0, 4.0  # sleepers 80-82
+    sl[-1, 59] = 5.0  # sleeper 60, one band
+    cand, _ = _submit_local(LIBRARY["lost_pad_support"], layout, z, cfg, _Runs(), 2.0)
+    assert cand[:2] == [81, 60]
+
+
+def test_a_local_defect_away_from_the_rail_sensor_must_explain_a_gap_at_its_own_sleeper():
+    # every rail joint softened (an outside case, 10 s): a clip "missing" at 71 was
+    # credited with part of the rail sensor's X bands, which a clip fewer anywhere nudges
+    sleeper = np.zeros(N, bool)
+    sleeper[100:] = True
+    zB = np.zeros(N)
+    zB[[10, 11, 12]] = 6.0  # band cells (the rail sensor's)
+    d = np.zeros(N)
+    d[[10, 11, 12]] = 3.0
+    c = _cand("missing_clip", {"sleeper": 71.0})
+    judge([c], [d], zB, zB - d, np.ones(N), np.ones(N, bool), z_gap=4.0, sleeper_cells=sleeper,
+          sensor_sleeper=75, n_sleepers=100)
+    assert c.verdict.startswith("rejected: it explains no gap at its own sleeper")
+    # at the rail sensor's own sleeper those bands are where it shows
+    c = _cand("missing_clip", {"sleeper": 75.0})
+    judge([c], [d], zB, zB - d, np.ones(N), np.ones(N, bool), z_gap=4.0, sleeper_cells=sleeper,
+          sensor_sleeper=75, n_sleepers=100)
+    assert not c.verdict.startswith("rejected")
+    # away from it, with a gap at its own sleeper explained: it counts
+    zB[150], d[150] = 6.0, 6.0
+    c = _cand("missing_clip", {"sleeper": 71.0})
+    judge([c], [d], zB, zB - d, np.ones(N), np.ones(N, bool), z_gap=4.0, sleeper_cells=sleeper,
+          sensor_sleeper=75, n_sleepers=100)
+    assert not c.verdict.startswith("rejected"), c.verdict

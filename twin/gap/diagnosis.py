@@ -465,7 +465,8 @@ def _spread_cells(e: Effect, band_cells: NDArray[np.bool_], sleeper_cells: NDArr
 def judge(selected: list[Candidate], deltas: list[NDArray[np.float64]], zB: NDArray[np.float64],
           z_after: NDArray[np.float64], sB: NDArray[np.float64], okB: NDArray[np.bool_],
           z_gap: float = Z_SIGNIFICANT, band_cells: NDArray[np.bool_] | None = None,
-          sleeper_cells: NDArray[np.bool_] | None = None, ring_cells: NDArray[np.bool_] | None = None) -> None:
+          sleeper_cells: NDArray[np.bool_] | None = None, ring_cells: NDArray[np.bool_] | None = None,
+          sensor_sleeper: int | None = None, n_sleepers: int | None = None) -> None:
     """Set each selected candidate's verdict by the acceptance rule (ACCEPT_RULE), in
     the order they were selected; ``deltas``: each one's fitted response (flat),
     ``zB`` / ``z_after``: the held-out gap in sigmas before / with all of them applied;
@@ -475,7 +476,9 @@ def judge(selected: list[Candidate], deltas: list[NDArray[np.float64]], zB: NDAr
     the sleeper-by-sleeper cells, where a local effect must leave no gap of its kind
     elsewhere (None: not checked); ``ring_cells``: the ring sectors. The sleeper and ring
     cells count in the spread for an effect the same all round the ring, not for a local
-    one (whose site was chosen where the fit half's rail was rough)."""
+    one (whose site was chosen where the fit half's rail was rough). ``sensor_sleeper``
+    and ``n_sleepers``: where the rail sensor sits on the ring; a local effect away from it
+    must explain a gap at its own sleeper (None: not checked)."""
     spent = np.zeros(zB.size, bool)  # footprints of effects fitted at their prior's edge
     for c, d in zip(selected, deltas):
         c.at_edge = _edges(LIBRARY[c.name], c.params)
@@ -512,10 +515,22 @@ def judge(selected: list[Candidate], deltas: list[NDArray[np.float64]], zB: NDAr
         resid = float(np.mean(np.abs(z_after[sig]) > z_gap))
         c.share_in_footprint, c.residual_in_footprint = share, resid
         if sleeper_cells is not None and LIBRARY[c.name].local:
+            sig_here = int(np.sum(sig & sleeper_cells))
+            site = c.params.get(LIBRARY[c.name].parameters[0].name)
+            away = (sensor_sleeper is not None and n_sleepers is not None and site is not None
+                    and min(abs(site - sensor_sleeper) % n_sleepers, n_sleepers - abs(site - sensor_sleeper) % n_sleepers) > 1)
+            if away and sig_here == 0:
+                # away from the rail sensor a local defect shows at its own sleeper; a clip
+                # fewer anywhere also nudges the ring's longitudinal modes in the sensor's
+                # bands, which alone do not place it (10 s, every rail joint softened: a
+                # clip "partly explained" at 71 by the rail sensor's X bands)
+                c.verdict = "rejected: it explains no gap at its own sleeper, where a local defect away from the rail " \
+                            "sensor shows"
+                continue
             # one local defect explains a local gap: the same kind of gap left at as many
             # other sleepers (every rail joint, say) is something the ring has throughout
             alike = okB & sleeper_cells & ~fp & (np.abs(z_after) > z_gap)
-            if int(np.sum(alike)) >= max(2, int(np.sum(sig))):
+            if sig_here and int(np.sum(alike)) >= max(2, sig_here):
                 c.verdict = (f"rejected: the same kind of gap stays at {int(np.sum(alike))} sleeper cells elsewhere on "
                              "the ring - not one local defect")
                 continue
@@ -750,6 +765,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         band_cells, ring_cells, sleeper_cells = grp == 0, grp == 1, grp == 2
         while selected:  # judge; drop the rejected and verify the rest again (each pass drops one at least)
             judge(selected, deltas_of(selected), zB, z_after, sB, okB, z_rep, band_cells=band_cells,
+                  sensor_sleeper=int(cfg.track.layout.sensor_sleeper), n_sleepers=n_sl,
                   sleeper_cells=sleeper_cells, ring_cells=ring_cells)
             bad = [c for c in selected if c.verdict.startswith("rejected")]
             if not bad:
@@ -858,6 +874,7 @@ def _fit(resp: Response, gA, sA, okA, gB, sB, okB, nB: int) -> Candidate:  # noq
 
 
 LOCAL_CANDIDATES = 2  # sites of a local effect run, the strongest local gaps first
+LOCAL_APART = 2  # sleepers between two of them at least (one local gap spans its site's neighbours)
 
 
 def _submit_local(e: Effect, layout: Layout, zA, cfg: RigConfig, runs: Runs, Ds: float):  # noqa: ANN001, ANN202
@@ -877,7 +894,17 @@ def _submit_local(e: Effect, layout: Layout, zA, cfg: RigConfig, runs: Runs, Ds:
         score = sum(w * zs[(sites + d) % n] for d, w in e.shows_at)
     else:
         score = local[sites]
-    cand = [int(sites[i]) + 1 for i in np.argsort(-score, kind="stable")[:LOCAL_CANDIDATES]]
+    # the strongest sites, each at least LOCAL_APART sleepers from the ones before it: the
+    # neighbours of one strong local gap would otherwise take every place (10 s, a clip
+    # missing at 81 and a pad lost at 60: the pad tried at 81's neighbours, its own gap
+    # at 59-60 left "unexplained")
+    cand: list[int] = []
+    for i in np.argsort(-score, kind="stable"):
+        site = int(sites[i])
+        if all(min(abs(site - c + 1) % n, n - abs(site - c + 1) % n) > LOCAL_APART for c in cand):
+            cand.append(site + 1)
+        if len(cand) == LOCAL_CANDIDATES:
+            break
     # and always the sleeper the rail sensor sits on: its pass-by windows see a local cause
     # there directly, where a short record's sleeper-by-sleeper force may not (10 s, a lost
     # pad at sleeper 75: sited at 53 and "partly explained" by another effect without it;
