@@ -281,12 +281,14 @@ def test_a_local_defect_is_always_tried_at_the_rail_sensors_sleeper(name):
     sl[:, 29] = sl[:, 46] = 6.0  # sleepers 30 and 47: both clipped, both allowed sites
     runs = _Runs()
     cand, _ = _submit_local(LIBRARY[name], layout, z, cfg, runs, 2.0)
-    assert cand[:2] == [30, 47] and cand[2:] == [lay.sensor_sleeper]
-    assert [e[name]["sleeper"] for e in runs.submitted] == [30.0, 47.0, 75.0]
+    # a lost pad is run at each site's neighbours too (its lateral line peaks at or next to it)
+    expect = [30, 47] if name == "missing_clip" else [30, 29, 31, 47, 46, 48]
+    assert cand[:-1] == expect and cand[-1:] == [lay.sensor_sleeper]
+    assert [e[name]["sleeper"] for e in runs.submitted] == [float(x) for x in expect + [75]]
     # where the strongest local gap is the sensor's sleeper, it is not tried twice
     sl[:, 74] = 9.0
     cand, _ = _submit_local(LIBRARY[name], layout, z, cfg, _Runs(), 2.0)
-    assert sorted(cand) == sorted(set(cand)) and lay.sensor_sleeper in cand and len(cand) == 2
+    assert sorted(cand) == sorted(set(cand)) and lay.sensor_sleeper in cand and len(cand) == len(expect)
 
 
 def test_local_effects_are_sited_on_the_gap_an_everywhere_effect_leaves():
@@ -320,7 +322,7 @@ def test_local_effects_are_sited_on_the_gap_an_everywhere_effect_leaves():
     gB = 0.6 * profile + bump + 0.3 * rng.standard_normal(n)
     one, ok = np.ones(n), np.ones(n, bool)
     raw, _ = _submit_local(LIBRARY["lost_pad_support"], layout, gA / one, cfg, _Runs(), 2.0)
-    assert sorted(raw[:2]) == [30, 52]  # the failure this guards against
+    assert raw[0] in (30, 52) and 43 not in raw  # the failure this guards against
     names, z = local_gap({"roughness_level": resp}, gA, one, ok, gB, one, ok, n)
     assert names == ["roughness_level"]
     cand, _ = _submit_local(LIBRARY["lost_pad_support"], layout, z, cfg, _Runs(), 2.0)
@@ -345,7 +347,7 @@ def test_two_local_gaps_each_get_a_site_not_the_neighbours_of_the_stronger():
     sl[:, 79], sl[:, 80], sl[:, 81] = 4.0, 6.0, 4.0  # sleepers 80-82
     sl[-1, 59] = 5.0  # sleeper 60, one band
     cand, _ = _submit_local(LIBRARY["lost_pad_support"], layout, z, cfg, _Runs(), 2.0)
-    assert cand[:2] == [81, 60]
+    assert cand[:6] == [81, 80, 82, 60, 59, 61]  # each site with its neighbours
 
 
 def test_a_local_defect_away_from_the_rail_sensor_must_explain_a_gap_at_its_own_sleeper():

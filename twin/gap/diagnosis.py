@@ -905,6 +905,14 @@ def _submit_local(e: Effect, layout: Layout, zA, cfg: RigConfig, runs: Runs, Ds:
             cand.append(site + 1)
         if len(cand) == LOCAL_CANDIDATES:
             break
+    if e.parameters[0].sites == "sleepers" and len(e.parameters) == 1:
+        # a hanging sleeper's lateral line peaks at or next to its own sleeper, and a run one
+        # sleeper off does not fit it (10 s, a pad lost at 60: its gap's peak at 59, the pad
+        # run there scored 2.6): each site's neighbours are run too
+        allowed = set(int(x) for x in sites + 1)
+        cand = list(dict.fromkeys(c + d if 1 <= c + d <= n else (c + d - 1) % n + 1
+                                  for c in cand for d in (0, -1, 1)))
+        cand = [c for c in cand if c in allowed]
     # and always the sleeper the rail sensor sits on: its pass-by windows see a local cause
     # there directly, where a short record's sleeper-by-sleeper force may not (10 s, a lost
     # pad at sleeper 75: sited at 53 and "partly explained" by another effect without it;
