@@ -44,6 +44,12 @@ from solver_bridge.rolling import RollingInputs
 from solver_bridge.track_parameters import Layout as TrackLayout
 
 
+def ring_distance(a: float, b: float, n: int) -> float:
+    """Sleepers between two sleeper numbers on a ring of ``n`` sleepers."""
+    d = abs(a - b) % n
+    return float(min(d, n - d))
+
+
 @dataclass(frozen=True)
 class Parameter:
     name: str

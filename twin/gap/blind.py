@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from twin.config import RigConfig
-from solver_bridge.effects import BASELINE_TWIN, LIBRARY, OUTSIDE, candidates, effect
+from solver_bridge.effects import BASELINE_TWIN, LIBRARY, OUTSIDE, candidates, effect, ring_distance
 
 NONE = "none"
 OUTSIDE_KIND = "outside"
@@ -59,12 +59,6 @@ COMBINED_SHARE = 0.35
 SITE_TOLERANCE = 1
 
 
-def _ring_distance(a: float, b: float, n: int) -> float:
-    """Sleepers between two sleeper numbers on a ring of ``n``."""
-    d = abs(a - b) % n
-    return float(min(d, n - d))
-
-
 def is_right(truth: dict[str, dict[str, float]], fitted: dict[str, dict[str, float]], n_sleepers: int) -> bool:
     """Every effect of the case selected and none extra (an empty truth: none at all), a
     local one within ``SITE_TOLERANCE`` sleepers of its own site."""
@@ -73,7 +67,7 @@ def is_right(truth: dict[str, dict[str, float]], fitted: dict[str, dict[str, flo
     for n, th in fitted.items():
         if LIBRARY[n].local:
             site = LIBRARY[n].parameters[0].name
-            if _ring_distance(th[site], truth[n][site], n_sleepers) > SITE_TOLERANCE:
+            if ring_distance(th[site], truth[n][site], n_sleepers) > SITE_TOLERANCE:
                 return False
     return True
 
@@ -362,7 +356,7 @@ def run_blind_check(cfg: RigConfig, n_cases: int, seed: int, duration_s: float =
                             if p.name == "phase_rad":
                                 errs[f"{c.name}.{p.name}"] = abs((a - b + math.pi / 2) % math.pi - math.pi / 2) / math.pi
                             elif p.discrete:
-                                errs[f"{c.name}.{p.name}"] = _ring_distance(a, b, cfg.track.layout.n_sleepers)
+                                errs[f"{c.name}.{p.name}"] = ring_distance(a, b, cfg.track.layout.n_sleepers)
                             else:
                                 errs[f"{c.name}.{p.name}"] = abs(a - b) / (p.hi - p.lo)
                     row["param_error"] = errs

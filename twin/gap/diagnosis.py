@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 
 from twin.config import RigConfig
 from solver_bridge.effects import (BASELINE_PUBLISHED, BASELINE_TWIN, LIBRARY, Effect, Parameter, candidates,
-                                   check_baseline, effect)
+                                   check_baseline, effect, ring_distance)
 from recordings.compare import nominal_centre_hz
 from twin.gap.features import (BAND_CENTRES_HZ, N_SECTORS, SLEEPER_AXES, SLEEPER_BANDS_HZ, SegmentFeatures,
                                segment_features)
@@ -518,7 +518,7 @@ def judge(selected: list[Candidate], deltas: list[NDArray[np.float64]], zB: NDAr
             sig_here = int(np.sum(sig & sleeper_cells))
             site = c.params.get(LIBRARY[c.name].parameters[0].name)
             away = (sensor_sleeper is not None and n_sleepers is not None and site is not None
-                    and min(abs(site - sensor_sleeper) % n_sleepers, n_sleepers - abs(site - sensor_sleeper) % n_sleepers) > 1)
+                    and ring_distance(site, sensor_sleeper, n_sleepers) > 1)
             if away and sig_here == 0:
                 # away from the rail sensor a local defect shows at its own sleeper; a clip
                 # fewer anywhere also nudges the ring's longitudinal modes in the sensor's
@@ -844,7 +844,7 @@ def local_gap(responses: dict[str, Response], gA, sA, okA, gB, sB, okB, nB: int 
     it took off (none: the gap as it is)."""
     pre, _r, d = _select(responses, gA, sA, okA, gB, sB, okB, nB)
     s = np.where(okA, sA, 1.0)
-    return [c.name for c in pre], np.where(okA, (gA - (d if pre else 0.0)) / s, 0.0)
+    return [c.name for c in pre], np.where(okA, (gA - d) / s, 0.0)
 
 
 def _fit(resp: Response, gA, sA, okA, gB, sB, okB, nB: int) -> Candidate:  # noqa: ANN001
@@ -901,7 +901,7 @@ def _submit_local(e: Effect, layout: Layout, zA, cfg: RigConfig, runs: Runs, Ds:
     cand: list[int] = []
     for i in np.argsort(-score, kind="stable"):
         site = int(sites[i])
-        if all(min(abs(site - c + 1) % n, n - abs(site - c + 1) % n) > LOCAL_APART for c in cand):
+        if all(ring_distance(site + 1, c, n) > LOCAL_APART for c in cand):
             cand.append(site + 1)
         if len(cand) == LOCAL_CANDIDATES:
             break
@@ -909,10 +909,7 @@ def _submit_local(e: Effect, layout: Layout, zA, cfg: RigConfig, runs: Runs, Ds:
         # a hanging sleeper's lateral line peaks at or next to its own sleeper, and a run one
         # sleeper off does not fit it (10 s, a pad lost at 60: its gap's peak at 59, the pad
         # run there scored 2.6): each site's neighbours are run too
-        allowed = set(int(x) for x in sites + 1)
-        cand = list(dict.fromkeys(c + d if 1 <= c + d <= n else (c + d - 1) % n + 1
-                                  for c in cand for d in (0, -1, 1)))
-        cand = [c for c in cand if c in allowed]
+        cand = list(dict.fromkeys((c + d - 1) % n + 1 for c in cand for d in (0, -1, 1)))
     # and always the sleeper the rail sensor sits on: its pass-by windows see a local cause
     # there directly, where a short record's sleeper-by-sleeper force may not (10 s, a lost
     # pad at sleeper 75: sited at 53 and "partly explained" by another effect without it;
