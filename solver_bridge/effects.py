@@ -35,7 +35,7 @@ import dataclasses
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,10 +44,12 @@ from solver_bridge.rolling import RollingInputs
 from solver_bridge.track_parameters import Layout as TrackLayout
 
 
-def ring_distance(a: float, b: float, n: int) -> float:
-    """Sleepers between two sleeper numbers on a ring of ``n`` sleepers."""
-    d = abs(a - b) % n
-    return float(min(d, n - d))
+def ring_distance(a: Any, b: float, n: int) -> Any:  # noqa: ANN401
+    """Sleepers between two sleeper numbers on a ring of ``n`` sleepers (``a`` a number:
+    a float; an array of them: an array)."""
+    d = np.abs(np.asarray(a, float) - b) % n
+    r = np.minimum(d, n - d)
+    return float(r) if r.ndim == 0 else r
 
 
 @dataclass(frozen=True)

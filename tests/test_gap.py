@@ -514,10 +514,12 @@ def test_gap_runs_its_twin_runs_on_a_dask_local_cluster(tmp_path):
 @pytest.mark.slow
 def test_the_bench_tells_an_effect_that_left_a_gap_from_one_that_left_none(tmp_path):
     """The bench's detectability check on real recordings: pads stiffened fourfold by the
-    bolts leave a gap far beyond the report's threshold; a missing clip away from the
-    rail sensor (its vertical force at its own sleeper a few tenths of a dB off, inside
-    the sleeper cells' 0.7 dB model-form floor: bench/missing_clip_signature.py) leaves
-    none - a case the bench scores below detection."""
+    bolts leave a gap far beyond the report's threshold; the wheel's own modes damped at
+    1 % instead of the steel's 0.2 % (the library's lowest) leave none - rolling, the
+    contact and the track already damp them more (measured, 4 s: 0.8 sigma in its largest
+    cell against a threshold of 4.0) - a case the bench scores below detection. (A clip
+    missing at sleeper 30, the case this held before the lateral sleeper band, is now at
+    the threshold's edge at 4 s: 4.03 against 4.02.)"""
     from twin.gap.blind import detectability, make_measured
     from twin.gap.diagnosis import GapSession, diagnose
     from twin.gap.record import load_record
@@ -526,7 +528,7 @@ def test_the_bench_tells_an_effect_that_left_a_gap_from_one_that_left_none(tmp_p
     sess = GapSession(cfg, 2)
     out = {}
     try:
-        for name, th in (("sleeper_bolts", {"stiffening": 4.0}), ("missing_clip", {"sleeper": 30.0})):
+        for name, th in (("sleeper_bolts", {"stiffening": 4.0}), ("wheel_damping", {"damping_ratio": 0.01})):
             case = {"case": 0, "roughness_seed": 4242, "noise_seed": 777, "effects": {name: th}, "outside": None,
                     "kind": "library"}
             make_measured(cfg, case, 4.0, tmp_path / "with.mcap")
@@ -539,7 +541,7 @@ def test_the_bench_tells_an_effect_that_left_a_gap_from_one_that_left_none(tmp_p
         sess.close()
     (cell, length), z_rep, sel = out["sleeper_bolts"]
     assert cell > 2 * z_rep and sel == ["sleeper_bolts"]
-    (cell, length), z_rep, sel = out["missing_clip"]
+    (cell, length), z_rep, sel = out["wheel_damping"]
     assert max(cell, length) < z_rep and not sel
 
 

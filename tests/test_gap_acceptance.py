@@ -369,8 +369,79 @@ def test_a_local_defect_away_from_the_rail_sensor_must_explain_a_gap_at_its_own_
           sensor_sleeper=75, n_sleepers=100)
     assert not c.verdict.startswith("rejected")
     # away from it, with a gap at its own sleeper explained: it counts
-    zB[150], d[150] = 6.0, 6.0
+    zB[170], d[170] = 6.0, 6.0  # sleeper 71
     c = _cand("missing_clip", {"sleeper": 71.0})
     judge([c], [d], zB, zB - d, np.ones(N), np.ones(N, bool), z_gap=4.0, sleeper_cells=sleeper,
           sensor_sleeper=75, n_sleepers=100)
     assert not c.verdict.startswith("rejected"), c.verdict
+
+
+def test_a_local_defect_at_the_rail_sensor_does_not_explain_its_bands_with_gaps_left_all_round():
+    # every rail joint softened (an outside case, 10 s): a rail dip at the sensor's own
+    # sleeper 75 "explained" the sensor's bands while the joints' sleeper-by-sleeper gaps
+    # (sleepers 13, 38, 63, 88 here) stayed all round the ring
+    sleeper = np.zeros(N, bool)
+    sleeper[100:] = True  # one sleeper band: cell 100 + k is sleeper k + 1
+    zB = np.zeros(N)
+    zB[[10, 11, 12]] = 6.0
+    zB[[112, 137, 162, 187]] = 6.0
+    d = np.zeros(N)
+    d[[10, 11, 12]] = 6.0
+    c = _cand("rail_dip", {"sleeper": 75.0, "depth_um": 20.0})
+    kw = dict(z_gap=4.0, sleeper_cells=sleeper, sensor_sleeper=75, n_sleepers=100)
+    judge([c], [d], zB, zB - d, np.ones(N), np.ones(N, bool), **kw)
+    assert c.verdict == "rejected: the same kind of gap stays at 4 sleeper cells elsewhere on the ring - not one local defect"
+    # one such gap left elsewhere is no pattern round the ring
+    zB[[137, 162, 187]] = 0.0
+    judge([c], [d], zB, zB - d, np.ones(N), np.ones(N, bool), **kw)
+    assert c.verdict == "explains"
+    # what it leaves within its own reach (sleepers 72-78) is its own gap, not elsewhere's
+    zB[[171, 172, 176]] = 6.0
+    d[[171, 172, 176]] = 1.0  # still 5 sigma off with it applied
+    judge([c], [d], zB, zB - d, np.ones(N), np.ones(N, bool), **kw)
+    assert not c.verdict.startswith("rejected: the same kind"), c.verdict
+
+
+def test_a_local_defect_that_nudges_every_joint_is_judged_on_its_own_reach():
+    # every rail joint softened (10 s): a clip "missing" at 71 took the joint gap at 72-73
+    # and, nudging the ring's modes, moved the cells at the other joints (22-23, 47-48,
+    # 97-98) a little too; counted as its own, those kept it "partly explained"
+    sleeper = np.zeros(N, bool)
+    sleeper[100:] = True  # cell 100 + k is sleeper k + 1
+    near, far = [171, 172], [121, 122, 146, 147, 196, 197]
+    zB = np.zeros(N)
+    zB[near + far] = 6.0
+    d = np.zeros(N)
+    d[near], d[far] = 6.0, 1.0
+    c = _cand("missing_clip", {"sleeper": 71.0})
+    judge([c], [d], zB, zB - d, np.ones(N), np.ones(N, bool), z_gap=4.0, sleeper_cells=sleeper,
+          sensor_sleeper=75, n_sleepers=100)
+    assert c.verdict == "rejected: the same kind of gap stays at 6 sleeper cells elsewhere on the ring - not one local defect"
+    # one joint's gap alone (a clip lost there): explained
+    zB[far], d[far] = 0.0, 0.0
+    judge([c], [d], zB, zB - d, np.ones(N), np.ones(N, bool), z_gap=4.0, sleeper_cells=sleeper,
+          sensor_sleeper=75, n_sleepers=100)
+    assert c.verdict == "explains"
+
+
+def test_a_local_defect_away_from_the_rail_sensor_is_not_placed_by_a_thin_spread_gap():
+    # the same, the sensor's bands each below the threshold but the gap along the clip's
+    # response well above it: "explained along its response" at 71 placed it by bands a
+    # clip fewer anywhere would nudge
+    sleeper, bands = np.zeros(N, bool), np.zeros(N, bool)
+    sleeper[100:], bands[:100] = True, True
+    zB, d = np.zeros(N), np.zeros(N)
+    zB[:16] = d[:16] = 2.0  # 8 sigma along it
+    kw = dict(z_gap=4.0, sleeper_cells=sleeper, band_cells=bands, sensor_sleeper=75, n_sleepers=100)
+    c = _cand("missing_clip", {"sleeper": 71.0})
+    judge([c], [d], zB, zB - d, np.ones(N), np.ones(N, bool), **kw)
+    assert c.spread_z > 4.0 and c.verdict.startswith("rejected: it explains no gap at its own sleeper"), c.verdict
+    c = _cand("missing_clip", {"sleeper": 75.0})
+    judge([c], [d], zB, zB - d, np.ones(N), np.ones(N, bool), **kw)
+    assert c.verdict == "explains"
+    # at 71 with its own sleepers' cells (69-73) each under the threshold but 6.7 sigma
+    # along its response there: it shows at its own sleeper
+    zB[[168, 169, 170, 171, 172]] = d[[168, 169, 170, 171, 172]] = 3.0
+    c = _cand("missing_clip", {"sleeper": 71.0})
+    judge([c], [d], zB, zB - d, np.ones(N), np.ones(N, bool), **kw)
+    assert c.site_z == pytest.approx(3.0 * 5**0.5) and not c.verdict.startswith("rejected"), c.verdict

@@ -68,6 +68,7 @@ MAX_EFFECTS = 3
 # below that it is rejected. A residual inside the footprint of an effect fitted at the edge
 # of its prior is that effect's, not evidence for a later one.
 FOOTPRINT_Z = 1.0
+LOCAL_REACH = 3  # sleepers from its site a local defect's own gap may reach (beyond: elsewhere on the ring)
 ACCEPT_SHARE = 0.5
 ACCEPT_RESIDUAL = 0.25
 PARTIAL_SHARE = 0.2
@@ -88,9 +89,11 @@ ACCEPT_RULE = (f"An effect counts where its fitted response moves the features b
                "response reaches the same threshold (in sigmas), over the 1/3-octave band cells, and for an effect "
                "the same all round the ring over its sleeper and ring cells too: the effect explains when it "
                f"removes at least {100 * ACCEPT_SHARE:.0f} % of that projection's square and leaves it below the "
-               "threshold. A local effect (one sleeper) is rejected when, with it applied, as many sleeper cells "
-               "elsewhere on the ring still leave the band as it explained at its own (a gap the ring has "
-               "throughout, such as at every joint). A parameter at the edge of its prior range is reported as such, and the residual in its "
+               "threshold. A local effect (one sleeper) is rejected when, with every selected effect applied, "
+               f"sleeper cells more than {LOCAL_REACH} sleepers from its site still leave the band, two at least and "
+               "as many as it explained at its own (a gap the ring has throughout, such as at every joint), and, "
+               "more than a sleeper from the rail sensor, when no gap shows within its reach (no cell the report "
+               "names, and the gap along its response over those sleeper cells below the threshold). A parameter at the edge of its prior range is reported as such, and the residual in its "
                "footprint is not credited to another effect.")
 SURROGATE_S = 4.0  # length of the effect-response runs (s of simulated time)
 GRID = 41  # fit grid per continuous parameter
@@ -310,6 +313,9 @@ class Candidate:
     # selected effects applied
     spread_z: float | None = None
     spread_z_after: float | None = None
+    # a local effect: the held-out gap along its fitted response over the sleeper cells
+    # within its reach (LOCAL_REACH), in sigmas - what it shows at its own sleeper
+    site_z: float | None = None
     at_edge: list[str] = field(default_factory=list)  # "name at the upper edge of its prior [lo, hi]"
 
     def as_dict(self) -> dict[str, Any]:
@@ -480,12 +486,17 @@ def judge(selected: list[Candidate], deltas: list[NDArray[np.float64]], zB: NDAr
     and ``n_sleepers``: where the rail sensor sits on the ring; a local effect away from it
     must explain a gap at its own sleeper (None: not checked)."""
     spent = np.zeros(zB.size, bool)  # footprints of effects fitted at their prior's edge
+    sleeper_no = np.zeros(zB.size, int)  # each sleeper cell's sleeper (1-based); the cells run band by band
+    if sleeper_cells is not None and n_sleepers:
+        idx = np.flatnonzero(sleeper_cells)
+        sleeper_no[idx] = np.arange(idx.size) % n_sleepers + 1
     for c, d in zip(selected, deltas):
         c.at_edge = _edges(LIBRARY[c.name], c.params)
         fp = okB & (np.abs(np.nan_to_num(d)) >= FOOTPRINT_Z * np.where(okB, sB, np.inf))
         sig = fp & (np.abs(zB) > z_gap) & ~spent
         c.footprint_cells = int(np.sum(fp))
-        c.spread_z = c.spread_z_after = None
+        c.spread_z = c.spread_z_after = c.site_z = None
+        w_all = np.where(okB, np.nan_to_num(d) / np.where(okB, sB, np.inf), 0.0)  # its response in sigmas
         if not sig.any() and band_cells is not None:
             # every cell it moves, weighted by how far (a matched filter needs no footprint cut)
             fb = okB & _spread_cells(LIBRARY[c.name], band_cells, sleeper_cells, ring_cells) & ~spent
@@ -499,7 +510,9 @@ def judge(selected: list[Candidate], deltas: list[NDArray[np.float64]], zB: NDAr
                     spent |= fp
                 share = float(1.0 - max(ta, 0.0) ** 2 / t**2)
                 c.share_in_footprint, c.residual_in_footprint = share, float(abs(ta) >= z_gap)
-                c.verdict = _verdict(share, c.residual_in_footprint, "along its response")
+                why = _local_rejection(c, sig, fp, zB, z_after, w_all, okB, z_gap, sleeper_cells, sleeper_no,
+                                       sensor_sleeper, n_sleepers)
+                c.verdict = why or _verdict(share, c.residual_in_footprint, "along its response")
                 continue
         if not sig.any():
             shadowed = (fp & spent & (np.abs(zB) > z_gap)).any()
@@ -514,27 +527,49 @@ def judge(selected: list[Candidate], deltas: list[NDArray[np.float64]], zB: NDAr
         share = float(1.0 - loss(z_after[sig]) / loss(zB[sig]))
         resid = float(np.mean(np.abs(z_after[sig]) > z_gap))
         c.share_in_footprint, c.residual_in_footprint = share, resid
-        if sleeper_cells is not None and LIBRARY[c.name].local:
-            sig_here = int(np.sum(sig & sleeper_cells))
-            site = c.params.get(LIBRARY[c.name].parameters[0].name)
-            away = (sensor_sleeper is not None and n_sleepers is not None and site is not None
-                    and ring_distance(site, sensor_sleeper, n_sleepers) > 1)
-            if away and sig_here == 0:
-                # away from the rail sensor a local defect shows at its own sleeper; a clip
-                # fewer anywhere also nudges the ring's longitudinal modes in the sensor's
-                # bands, which alone do not place it (10 s, every rail joint softened: a
-                # clip "partly explained" at 71 by the rail sensor's X bands)
-                c.verdict = "rejected: it explains no gap at its own sleeper, where a local defect away from the rail " \
-                            "sensor shows"
-                continue
-            # one local defect explains a local gap: the same kind of gap left at as many
-            # other sleepers (every rail joint, say) is something the ring has throughout
-            alike = okB & sleeper_cells & ~fp & (np.abs(z_after) > z_gap)
-            if sig_here and int(np.sum(alike)) >= max(2, sig_here):
-                c.verdict = (f"rejected: the same kind of gap stays at {int(np.sum(alike))} sleeper cells elsewhere on "
-                             "the ring - not one local defect")
-                continue
-        c.verdict = _verdict(share, resid, "where it acts")
+        why = _local_rejection(c, sig, fp, zB, z_after, w_all, okB, z_gap, sleeper_cells, sleeper_no, sensor_sleeper,
+                               n_sleepers)
+        c.verdict = why or _verdict(share, resid, "where it acts")
+
+
+def _local_rejection(c: Candidate, sig: NDArray[np.bool_], fp: NDArray[np.bool_], zB: NDArray[np.float64],
+                     z_after: NDArray[np.float64], w: NDArray[np.float64], okB: NDArray[np.bool_], z_gap: float,
+                     sleeper_cells: NDArray[np.bool_] | None, sleeper_no: NDArray[np.int64],
+                     sensor_sleeper: int | None, n_sleepers: int | None) -> str | None:
+    """Why a local effect (one sleeper) does not explain, by where its gap lies on the
+    ring (None: it may; not local, or no sleeper cells: not checked). ``sig``: the
+    significant cells it was judged on (none on the spread path), ``fp``: its footprint,
+    ``w``: its fitted response in held-out sigmas, ``sleeper_no``: each sleeper cell's
+    sleeper. Sets ``c.site_z``."""
+    if sleeper_cells is None or not LIBRARY[c.name].local:
+        return None
+    site = c.params.get(LIBRARY[c.name].parameters[0].name)
+    # its own gap: the sleeper cells within its reach (a clip fewer also nudges the ring's
+    # modes, and with them the cells at every joint)
+    if site is not None and n_sleepers is not None:
+        near = sleeper_cells & (ring_distance(sleeper_no, site, n_sleepers) <= LOCAL_REACH)
+    else:  # the ring unknown: its fitted footprint
+        near = sleeper_cells & fp
+    sig_here = int(np.sum(sig & near))
+    own = okB & near
+    c.site_z = _along(np.where(own, zB, 0.0), np.where(own, w, 0.0))
+    away = (sensor_sleeper is not None and n_sleepers is not None and site is not None
+            and ring_distance(site, sensor_sleeper, n_sleepers) > 1)
+    if away and sig_here == 0 and c.site_z < z_gap:
+        # away from the rail sensor a local defect shows at its own sleeper - in a cell, or
+        # along its response over its reach; a clip fewer anywhere also nudges the ring's
+        # longitudinal modes in the sensor's bands, which alone do not place it (10 s, every
+        # rail joint softened: a clip "partly explained" at 71 by the rail sensor's X bands,
+        # on its cells and along its response)
+        return "rejected: it explains no gap at its own sleeper, where a local defect away from the rail sensor shows"
+    # one local defect explains a local gap: a sleeper-by-sleeper gap left at as many
+    # sleepers beyond its reach (every rail joint, say) is something the ring has
+    # throughout - at the sensor's sleeper too (10 s, every joint softened: a rail dip at
+    # the sensor "explained" its bands with the joints' gaps left all round)
+    alike = okB & sleeper_cells & ~near & (np.abs(z_after) > z_gap)
+    if int(np.sum(alike)) >= max(2, sig_here):
+        return f"rejected: the same kind of gap stays at {int(np.sum(alike))} sleeper cells elsewhere on the ring - not one local defect"
+    return None
 
 
 def _verdict(share: float, residual: float, where: str) -> str:
