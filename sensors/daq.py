@@ -75,7 +75,7 @@ class ChannelBlock:
     the clipping flags, sample by sample."""
 
     value: NDArray[np.float64]
-    code: NDArray[np.int64]
+    code: NDArray[np.int32]  # a 32-bit ADC at most (adc_bits <= 32)
     clipped: NDArray[np.bool_]
 
 
@@ -140,100 +140,154 @@ class DAQBank:
         return self.process_columns((x,), np.zeros(nc, np.int64), np.arange(nc, dtype=np.int64))
 
     def process_columns(self, sources: tuple[NDArray[np.float64], ...], source_of: NDArray[np.int64],
-                        column_of: NDArray[np.int64]) -> ChannelBlock:
+                        column_of: NDArray[np.int64], second_of: NDArray[np.int64] | None = None,
+                        weight: NDArray[np.float64] | None = None) -> ChannelBlock:
         """Channel c reads column ``column_of[c]`` of ``sources[source_of[c]]`` (arrays
-        of one shape): the solver's (n, 3) arrays go in as they are."""
-        srcs = tuple(np.asarray(s, dtype=np.float64) for s in sources)
+        of one shape): the solver's (n, 3) arrays go in as they are. Where
+        ``second_of[c] >= 0`` the channel's physical signal is that column plus
+        ``weight[c]`` times the same column of ``sources[second_of[c]]`` (a rigid
+        wheel's dynamometer: the contact force minus the mass below it times the wheel
+        centre's acceleration), formed inside the compiled loop."""
+        # C-contiguous float64 each (a copy only where a source is not): one tuple type
+        # for the compiled kernel
+        srcs = tuple(np.ascontiguousarray(s, dtype=np.float64) for s in sources)
         n = srcs[0].shape[0]
         for s in srcs:
             if s.ndim != 2 or s.shape != srcs[0].shape:
                 raise ValueError(f"source arrays must be 2-D of one length, got shapes {[a.shape for a in srcs]}")
-            if not np.isfinite(s).all():
-                raise ValueError("non-finite sample fed to a DAQ channel")
         nc = self.sens.size
+        src_of = np.asarray(source_of, np.int64)
+        col_of = np.asarray(column_of, np.int64)
+        sec_of = np.full(nc, -1, np.int64) if second_of is None else np.asarray(second_of, np.int64)
+        wgt = np.zeros(nc) if weight is None else np.asarray(weight, np.float64)
         if n and not self.started:
+            if not all(np.isfinite(s[0]).all() for s in srcs):
+                raise ValueError("non-finite sample fed to a DAQ channel")
             for c in range(nc):
-                self.zi[:, :, c] = self.zi_unit * srcs[source_of[c]][0, column_of[c]]
+                v0 = srcs[src_of[c]][0, col_of[c]]
+                if sec_of[c] >= 0:
+                    v0 = v0 + wgt[c] * srcs[sec_of[c]][0, col_of[c]]
+                self.zi[:, :, c] = self.zi_unit * v0
             self.started = True
         m = len(range(self.phase, n, self.decimation))
         value = np.empty((m, nc))
-        code = np.empty((m, nc), np.int64)
+        code = np.empty((m, nc), np.int32)
         clipped = np.empty((m, nc), np.bool_)
-        # one (n_sources, n, n_columns) array: each source stays a sequential stream
-        self.phase = _chain(np.stack(srcs), np.asarray(source_of, np.int64), np.asarray(column_of, np.int64), n, self.sos,
-                            self.zi, self.phase, self.decimation, self.sens, self.offset, self.noise,
-                            self.noise_state, self.lsb_v, self.code_min, self.code_max, value, code, clipped)
+        # the kernel works on copies of the states and hands them back only when every
+        # sample was finite: a rejected block leaves the DAQ as it was
+        zi = self.zi.copy()
+        state = self.noise_state.copy()
+        phase = _chain(srcs, src_of, col_of, sec_of, wgt, n, self.sos, zi, self.phase, self.decimation, self.sens, self.offset,
+                       self.noise, state, self.lsb_v, self.code_min, self.code_max, value, code, clipped)
+        if phase < 0:
+            raise ValueError("non-finite sample fed to a DAQ channel")
+        self.zi, self.noise_state, self.phase = zi, state, phase
         return ChannelBlock(value, code, clipped)
 
 
 _LANES = 16  # channels per pass: a compile-time width lets the section loop vectorise
+_SPAN = 256  # input samples per pass: the lanes' inputs stay in L1
+# fast-math without "no NaNs / no infinities": the kernel's finite check (a comparison with
+# the largest double, false for a NaN or an infinity; x - x is folded to 0) must survive
+_DBL_MAX = 1.7976931348623157e308
+_FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
 
-@njit(cache=True, fastmath=True)
-def _chain(srcs, source_of, column_of, n, sos, zi, phase, dec, sens, offset, noise_rms, noise_state, lsb, code_min, code_max, value, code, clipped):
-    """The chain for one block, channel groups of ``_LANES`` at a time.
+@njit(cache=True, fastmath=_FASTMATH)
+def _chain(srcs, source_of, column_of, second_of, weight, n, sos, zi, phase, dec, sens, offset, noise_rms, noise_state, lsb, code_min,
+           code_max, value, code, clipped):
+    """The chain for one block, channel groups of ``_LANES`` at a time, ``_SPAN`` input
+    samples at a time.
 
     Anti-alias cascade (transposed direct form II, run on the physical signal: the
     filter is linear, so the sensitivity can follow it), decimation continuing
     ``phase`` (samples to skip before the next kept one), then volts plus the noise
     floor, and the ADC: nearest code, flagged and clipped at the end codes. ``zi``
     (n_sections, 2, n_channels) and ``noise_state`` are updated in place; returns the
-    new phase."""
+    new phase, or -1 when a sample was not finite (the outputs are then garbage)."""
     nc = sens.size
     ns = sos.shape[0]
     m = value.shape[0]
-    # the noise floor first, channel by channel (each channel its own stream)
-    noise = np.zeros((nc, m))
-    for k in range(nc):
-        if noise_rms[k] > 0.0:
-            draw_into(noise_state, k, noise[k], noise_rms[k])
     lo = float(code_min)
     hi = float(code_max)
-    inv_lsb = 1.0 / lsb
-    gain = sens * inv_lsb  # codes per engineering unit
-    back = lsb / sens  # engineering units per code
-    zero = offset / sens  # the offset in engineering units
+    finite = True
     new_phase = phase
+    buf = np.zeros((_SPAN, _LANES))
+    noise = np.zeros(((_SPAN + dec - 1) // dec + 1, _LANES))  # lane-minor, as the ADC reads it
+    gain = np.zeros(_LANES)
+    shift = np.zeros(_LANES)
+    back = np.zeros(_LANES)
+    zero = np.zeros(_LANES)
+    rms = np.zeros(_LANES)
     for c0 in range(0, nc, _LANES):
         w = min(_LANES, nc - c0)
         z = np.zeros((ns, 2, _LANES))
-        z[:, :, :w] = zi[:, :, c0 : c0 + w]
-        row = np.zeros(_LANES)
+        z[:, :, :w] = zi[:, :, c0:c0 + w]
+        for c in range(w):
+            k = c0 + c
+            gain[c] = sens[k] / lsb[k]  # codes per engineering unit
+            shift[c] = offset[k] / lsb[k] + 0.5  # the offset in codes, plus the rounding half
+            back[c] = lsb[k] / sens[k]  # engineering units per code
+            zero[c] = offset[k] / sens[k]  # the offset in engineering units
+            rms[c] = noise_rms[k] / lsb[k]  # the noise floor in codes
         skip = phase
         j = 0
-        for i in range(n):
+        bad = 0
+        for i0 in range(0, n, _SPAN):
+            span = min(_SPAN, n - i0)
             for c in range(w):
-                row[c] = srcs[source_of[c0 + c], i, column_of[c0 + c]]
-            for s in range(ns):
-                b0 = sos[s, 0]
-                b1 = sos[s, 1]
-                b2 = sos[s, 2]
-                a1 = sos[s, 4]
-                a2 = sos[s, 5]
-                for c in range(_LANES):
-                    v = row[c]
-                    y = b0 * v + z[s, 0, c]
-                    z[s, 0, c] = b1 * v - a1 * y + z[s, 1, c]
-                    z[s, 1, c] = b2 * v - a2 * y
-                    row[c] = y
-            if skip > 0:
-                skip -= 1
-                continue
-            skip = dec - 1
+                src = srcs[source_of[c0 + c]]
+                col = column_of[c0 + c]
+                if second_of[c0 + c] >= 0:
+                    src2 = srcs[second_of[c0 + c]]
+                    g = weight[c0 + c]
+                    for i in range(span):
+                        v = src[i0 + i, col]
+                        v2 = src2[i0 + i, col]
+                        buf[i, c] = v + g * v2
+                        bad += not (abs(v) <= _DBL_MAX and abs(v2) <= _DBL_MAX)  # a NaN or an infinity
+                else:
+                    for i in range(span):
+                        v = src[i0 + i, col]
+                        buf[i, c] = v
+                        bad += not abs(v) <= _DBL_MAX
+            # the kept samples of this span, and the noise they pick up
+            kept = 0 if skip >= span else (span - 1 - skip) // dec + 1
             for c in range(w):
-                value[j, c0 + c] = row[c]
-            j += 1
-        zi[:, :, c0 : c0 + w] = z[:, :, :w]
+                if rms[c] > 0.0:
+                    draw_into(noise_state, c0 + c, noise[:kept, c], rms[c])
+            q0 = 0
+            for i in range(span):
+                for s in range(ns):
+                    b0 = sos[s, 0]
+                    b1 = sos[s, 1]
+                    b2 = sos[s, 2]
+                    a1 = sos[s, 4]
+                    a2 = sos[s, 5]
+                    for c in range(_LANES):
+                        v = buf[i, c]
+                        y = b0 * v + z[s, 0, c]
+                        z[s, 0, c] = b1 * v - a1 * y + z[s, 1, c]
+                        z[s, 1, c] = b2 * v - a2 * y
+                        buf[i, c] = y
+                if skip > 0:
+                    skip -= 1
+                    continue
+                skip = dec - 1
+                for c in range(w):
+                    k = c0 + c
+                    raw = np.floor(buf[i, c] * gain[c] + shift[c] + noise[q0, c])
+                    q = min(max(raw, lo), hi)
+                    clipped[j, k] = q != raw
+                    code[j, k] = np.int32(q)
+                    value[j, k] = q * back[c] - zero[c]
+                j += 1
+                q0 += 1
+        if bad:
+            finite = False
+        zi[:, :, c0:c0 + w] = z[:, :, :w]
         new_phase = skip
-    # volts, noise floor and the ADC, over the whole decimated block
-    for j in range(m):
-        for k in range(nc):
-            raw = np.floor(value[j, k] * gain[k] + (offset[k] + noise[k, j]) * inv_lsb[k] + 0.5)
-            q = min(max(raw, lo), hi)
-            clipped[j, k] = q != raw
-            code[j, k] = np.int64(q)
-            value[j, k] = q * back[k] - zero[k]
-    return new_phase
+    return new_phase if finite else -1
 
 class DAQChannel(DAQBank):
     """A single channel (1-D in, 1-D out)."""

@@ -68,40 +68,74 @@ def cascade(x: NDArray[np.float64], sos: NDArray[np.float64], zi: NDArray[np.flo
                 zi[c0 + c, s, 1] = z[s, 1, c]
 
 
-_CHUNK = 1024  # samples per pass of the tap loop: the output stays in L1
+_CHUNK = 256  # samples per span: every stage's signals of one span stay in L1
 
 
 @njit(cache=True)
-def _fir_into(out: NDArray[np.float64], ext: NDArray[np.float64], start: int, taps: NDArray[np.float64],
-              scale: float) -> None:
-    """out[i] += scale * sum_j taps[j] ext[start + i - j], four taps per pass over a
-    chunk of samples (the loop over samples innermost, where it vectorises; each output
-    the same sum in the same order for any n, so for any cut of the record into blocks)."""
-    n = out.size
+def _fir_into(out: NDArray[np.float64], ext: NDArray[np.float64], start: int, taps: NDArray[np.float64]) -> None:
+    """out[i] += sum_j taps[j] ext[start + i - j], four taps per pass over the samples
+    (the loop over samples innermost, where it vectorises; each output the same sum in
+    the same order for any n, so for any cut of the record into blocks)."""
+    m = out.size
     nt = taps.size
-    for c0 in range(0, n, _CHUNK):
-        m = min(_CHUNK, n - c0)
-        o = out[c0:c0 + m]
-        b = start + c0
-        j = 0
-        while j + 4 <= nt:
-            t0 = scale * taps[j]
-            t1 = scale * taps[j + 1]
-            t2 = scale * taps[j + 2]
-            t3 = scale * taps[j + 3]
-            s0 = ext[b - j:b - j + m]
-            s1 = ext[b - j - 1:b - j - 1 + m]
-            s2 = ext[b - j - 2:b - j - 2 + m]
-            s3 = ext[b - j - 3:b - j - 3 + m]
-            for i in range(m):
-                o[i] += (t0 * s0[i] + t1 * s1[i]) + (t2 * s2[i] + t3 * s3[i])
-            j += 4
-        while j < nt:
-            t = scale * taps[j]
-            seg = ext[b - j:b - j + m]
-            for i in range(m):
-                o[i] += t * seg[i]
-            j += 1
+    b = start
+    j = 0
+    while j + 4 <= nt:
+        t0 = taps[j]
+        t1 = taps[j + 1]
+        t2 = taps[j + 2]
+        t3 = taps[j + 3]
+        s0 = ext[b - j:b - j + m]
+        s1 = ext[b - j - 1:b - j - 1 + m]
+        s2 = ext[b - j - 2:b - j - 2 + m]
+        s3 = ext[b - j - 3:b - j - 3 + m]
+        for i in range(m):
+            out[i] += (t0 * s0[i] + t1 * s1[i]) + (t2 * s2[i] + t3 * s3[i])
+        j += 4
+    while j < nt:
+        t = taps[j]
+        seg = ext[b - j:b - j + m]
+        for i in range(m):
+            out[i] += t * seg[i]
+        j += 1
+
+
+@njit(cache=True)
+def _symmetric_fir(out: NDArray[np.float64], ext: NDArray[np.float64], start: int, band: NDArray[np.float64]) -> None:
+    """out[i] = sum_j band[j] ext[start + i - j] for a symmetric ``band`` of odd length,
+    folded (band[j] (x[i - j] + x[i - L + 1 + j])), four tap pairs per pass."""
+    m = out.size
+    nb = band.size
+    half = nb // 2
+    L = nb - 1
+    mid = ext[start - half:start - half + m]
+    tm = band[half]
+    for i in range(m):
+        out[i] = tm * mid[i]
+    j = 0
+    while j + 4 <= half:
+        t0 = band[j]
+        t1 = band[j + 1]
+        t2 = band[j + 2]
+        t3 = band[j + 3]
+        a0 = ext[start - j:start - j + m]
+        z0 = ext[start - L + j:start - L + j + m]
+        a1 = ext[start - j - 1:start - j - 1 + m]
+        z1 = ext[start - L + j + 1:start - L + j + 1 + m]
+        a2 = ext[start - j - 2:start - j - 2 + m]
+        z2 = ext[start - L + j + 2:start - L + j + 2 + m]
+        a3 = ext[start - j - 3:start - j - 3 + m]
+        z3 = ext[start - L + j + 3:start - L + j + 3 + m]
+        for i in range(m):
+            out[i] += (t0 * (a0[i] + z0[i]) + t1 * (a1[i] + z1[i])) + (t2 * (a2[i] + z2[i]) + t3 * (a3[i] + z3[i]))
+        j += 4
+    while j < half:
+        t = band[j]
+        a0 = ext[start - j:start - j + m]
+        z0 = ext[start - L + j:start - L + j + m]
+        for i in range(m):
+            out[i] += t * (a0[i] + z0[i])
+        j += 1
 
 
 @njit(cache=True)
@@ -122,78 +156,85 @@ def modal_compensation(x: NDArray[np.float64], cols_f: NDArray[np.int64], cols_b
 
     ``hist_*`` hold each signal's last samples, oldest first (f: at least
     max(len(taps_r) - 1, d1 + d2); b: d1; h: d2; rhs: len(taps_m) - 1; u: len(band) - 1),
-    updated in place. No fast-math: every output is the same sum in the same order
-    however the record is cut into blocks."""
+    updated in place. Every stage runs span by span (``_CHUNK`` samples), each span's
+    stages in order, so a span's signals stay in cache. No fast-math: every output is
+    the same sum in the same order however the record is cut into blocks."""
     n = x.shape[0]
     nm = e.shape[0]
     Lf = hist_f.shape[1]
     Lb = hist_b.shape[1]
     Lh = hist_h.shape[1]
     Lr = hist_r.shape[1]
-    nb = band.size
-    Lu = nb - 1
-    half = nb // 2
+    Lu = band.size - 1
     ef = np.empty((3, Lf + n))
     eb = np.empty((3, Lb + n))
     eh = np.empty((3, Lh + n))
     er = np.empty((nm, Lr + n))
-    eu = np.empty(Lu + n)
-    acc = np.zeros((nm, n))
+    eu = np.empty((3, Lu + n))
+    acc = np.zeros((nm, _CHUNK))
+    out = np.empty(_CHUNK)
     for a in range(3):
         ef[a, :Lf] = hist_f[a]
         eb[a, :Lb] = hist_b[a]
         eh[a, :Lh] = hist_h[a]
-        for i in range(n):
-            ef[a, Lf + i] = x[i, cols_f[a]]
-            eb[a, Lb + i] = x[i, cols_b[a]]
-        h = eh[a, Lh:]
-        sb = eb[a, Lb - d1:Lb - d1 + n]
-        for i in range(n):
-            h[i] = sb[i]
-        _fir_into(h, ef[a], Lf, taps_r[a], 1.0)
+        eu[a, :Lu] = hist_u[a]
     for j in range(nm):
         er[j, :Lr] = hist_r[j]
-        r = er[j, Lr:]
-        for i in range(n):
-            r[i] = 0.0
+    fa, fb, fc = cols_f[0], cols_f[1], cols_f[2]
+    ba, bb, bc = cols_b[0], cols_b[1], cols_b[2]
+    for i in range(n):  # one pass over the rows of the readings
+        ef[0, Lf + i] = x[i, fa]
+        ef[1, Lf + i] = x[i, fb]
+        ef[2, Lf + i] = x[i, fc]
+        eb[0, Lb + i] = x[i, ba]
+        eb[1, Lb + i] = x[i, bb]
+        eb[2, Lb + i] = x[i, bc]
+    for i0 in range(0, n, _CHUNK):
+        m = min(_CHUNK, n - i0)
         for a in range(3):
-            w = e[j, a]
-            if w == 0.0:
-                continue
-            sf = ef[a, Lf - d1:Lf - d1 + n]
-            h = eh[a, Lh:]
-            g = rhs_box[j]
-            for i in range(n):
-                r[i] += w * (sf[i] + g * h[i])
-    for k in range(nm):
+            h = eh[a, Lh + i0:Lh + i0 + m]
+            sb = eb[a, Lb + i0 - d1:Lb + i0 - d1 + m]
+            for i in range(m):
+                h[i] = sb[i]
+            _fir_into(h, ef[a], Lf + i0, taps_r[a])
         for j in range(nm):
-            _fir_into(acc[k], er[j], Lr, taps_m[k, j], 1.0)
-    out = np.empty(n)
-    for a in range(3):
-        eu[:Lu] = hist_u[a]
-        u = eu[Lu:]
-        sf = ef[a, Lf - d1 - d2:Lf - d1 - d2 + n]
-        sh = eh[a, Lh - d2:Lh - d2 + n]
-        for i in range(n):
-            u[i] = sf[i] + mass * sh[i]
+            r = er[j, Lr + i0:Lr + i0 + m]
+            for i in range(m):
+                r[i] = 0.0
+            g = rhs_box[j]
+            for a in range(3):
+                w = e[j, a]
+                if w == 0.0:
+                    continue
+                sf = ef[a, Lf + i0 - d1:Lf + i0 - d1 + m]
+                h = eh[a, Lh + i0:Lh + i0 + m]
+                for i in range(m):
+                    r[i] += w * (sf[i] + g * h[i])
         for k in range(nm):
-            w = reaction[k, a]
-            if w == 0.0:
-                continue
-            ak = acc[k]
-            for i in range(n):
-                u[i] += w * ak[i]
-        for i in range(n):
-            out[i] = band[half] * eu[half + i]
-        for j in range(half):
-            t = band[j]
-            lo = eu[Lu - j:Lu - j + n]
-            hi = eu[j:j + n]
-            for i in range(n):
-                out[i] += t * (lo[i] + hi[i])
-        for i in range(n):
-            y[i, col0 + a] = out[i]
-        hist_u[a] = eu[n:n + Lu]
+            ak = acc[k, :m]
+            for i in range(m):
+                ak[i] = 0.0
+            for j in range(nm):
+                _fir_into(ak, er[j], Lr + i0, taps_m[k, j])
+        for a in range(3):
+            u = eu[a, Lu + i0:Lu + i0 + m]
+            sf = ef[a, Lf + i0 - d1 - d2:Lf + i0 - d1 - d2 + m]
+            sh = eh[a, Lh + i0 - d2:Lh + i0 - d2 + m]
+            for i in range(m):
+                u[i] = sf[i] + mass * sh[i]
+            for k in range(nm):
+                w = reaction[k, a]
+                if w == 0.0:
+                    continue
+                ak = acc[k]
+                for i in range(m):
+                    u[i] += w * ak[i]
+            o = out[:m]
+            _symmetric_fir(o, eu[a], Lu + i0, band)
+            for i in range(m):
+                y[i0 + i, col0 + a] = o[i]
+    for a in range(3):
+        hist_u[a] = eu[a, n:n + Lu]
         hist_f[a] = ef[a, n:n + Lf]
         hist_b[a] = eb[a, n:n + Lb]
         hist_h[a] = eh[a, n:n + Lh]

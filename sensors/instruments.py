@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sensors.daq import DAQBank
-from sensors.dynamometer import AxleModel, DynamometerParameters, InertiaCompensation, axle_model, measured_force
+from sensors.dynamometer import AxleModel, DynamometerParameters, InertiaCompensation, axle_model
 from sensors.sensor_set import Sensor, SensorSet, default_sensor_set
 from solver_bridge.rolling_parameters import WheelAssembly
 from solver_bridge.schema import ParameterError
@@ -47,7 +47,7 @@ class InstrumentBlock:
     channels: tuple[str, ...]
     units: tuple[str, ...]
     values: NDArray[np.float64]  # (n, n_channels), engineering units
-    codes: NDArray[np.int64]  # (n, n_channels); empty for derived (compensated) channels
+    codes: NDArray[np.int32]  # (n, n_channels); empty for derived (compensated) channels
     clipped: NDArray[np.bool_]  # (n, n_channels)
 
     @property
@@ -96,8 +96,7 @@ class Instruments:
             g.sensors.sort(key=lambda s: s.axis)
             self.slices[g.name] = slice(len(self.order), len(self.order) + len(g.sensors))
             self.order.extend(g.sensors)
-        gi = {name: i for i, name in enumerate(self.groups)}
-        self.source_of = np.array([gi[instrument_of(s)] for s in self.order], np.int64)
+        self._wired: tuple | None = None  # the channels' wiring to the solver's arrays, per block's keys
         self.column_of = np.array([s.axis_index for s in self.order], np.int64)
         self.bank = DAQBank(input_rate_hz, self.set.daq, [s.calibration for s in self.order], self.set.daq.noise_seed)
         # the compensation runs on both wheels' readings in one filter bank
@@ -120,31 +119,50 @@ class Instruments:
         self.comp_cols_box = np.array([c for k in self.comp_wheels for c in cols(f"wheel{k}/axlebox")], np.int64)
         self.n_out = 0
 
-    def _source(self, g: _Group, sig: dict[str, NDArray[np.float64]]) -> NDArray[np.float64]:
-        """The group's physical signal (n x 3, X Y Z) from the solver's arrays."""
-        first = g.sensors[0]
-        k = first.wheel
-        if first.type == "dynamometer":
-            if f"w{k}_axle_force" in sig:  # the solver's own force through the axle, where it gives it
-                src = sig[f"w{k}_axle_force"]
-            else:  # the rigid wheel's: contact force minus its inertia force
-                src = measured_force(sig[f"w{k}_contact_force"], sig[f"w{k}_wheel_centre_accel"], self.axle.mass_below_kg)
-        elif first.type == "accelerometer":
-            src = sig[f"w{k}_axlebox_accel"]
-        else:
-            src = sig[f"rail_accel_s{first.sleeper:03d}"]
-        return np.asarray(src, dtype=np.float64)
+    def _wiring(self, sig: dict[str, NDArray[np.float64]]) -> tuple[list[str], NDArray[np.int64], NDArray[np.int64],
+                                                                    NDArray[np.float64]]:
+        """The solver's arrays the channels read (by key) and, per channel, the index of
+        its array, of a second array (-1: none) and that one's weight: the physical
+        signal of each instrument (module docstring)."""
+        keys: list[str] = []
+
+        def idx(key: str) -> int:
+            if key not in keys:
+                keys.append(key)
+            return keys.index(key)
+
+        first, second, weight = [], [], []
+        for s in self.order:
+            k = s.wheel
+            if s.type == "dynamometer":
+                if f"w{k}_axle_force" in sig:  # the solver's own force through the axle, where it gives it
+                    first.append(idx(f"w{k}_axle_force"))
+                    second.append(-1)
+                    weight.append(0.0)
+                else:  # the rigid wheel's: contact force minus its inertia force (measured_force)
+                    first.append(idx(f"w{k}_contact_force"))
+                    second.append(idx(f"w{k}_wheel_centre_accel"))
+                    weight.append(-self.axle.mass_below_kg)
+                continue
+            first.append(idx(f"w{k}_axlebox_accel" if s.type == "accelerometer" else f"rail_accel_s{s.sleeper:03d}"))
+            second.append(-1)
+            weight.append(0.0)
+        return keys, np.array(first, np.int64), np.array(second, np.int64), np.array(weight)
 
     def process(self, sig: dict[str, NDArray[np.float64]]) -> list[InstrumentBlock]:
         """One block of physical signals (the solver's arrays for consecutive samples)
         -> one block per instrument at the DAQ rate."""
         out: list[InstrumentBlock] = []
         first = self.n_out
-        srcs = tuple(self._source(g, sig) for g in self.groups.values())
+        has_axle = tuple(f"w{k}_axle_force" in sig for k in (1, 2))
+        if self._wired is None or self._wired[0] != has_axle:
+            self._wired = (has_axle, self._wiring(sig))
+        keys, src_of, sec_of, wgt = self._wired[1]
+        srcs = tuple(np.asarray(sig[key], dtype=np.float64) for key in keys)
         n_in = {s.shape[0] for s in srcs}
         if len(n_in) != 1:
             raise ValueError(f"physical signals of different lengths in one block: {sorted(n_in)}")
-        res = self.bank.process_columns(srcs, self.source_of, self.column_of)
+        res = self.bank.process_columns(srcs, src_of, self.column_of, sec_of, wgt)
         n = res.value.shape[0]
         for g in self.groups.values():
             sl = self.slices[g.name]
@@ -153,10 +171,13 @@ class Instruments:
                                        res.clipped[:, sl]))
         if self.comp is not None:
             f = self.comp.process_columns(res.value, self.comp_cols_dyn, self.comp_cols_box)
-            clip = self.comp.clip_window(res.clipped[:, self.comp_cols_dyn] | res.clipped[:, self.comp_cols_box])
+            if res.clipped.any() or self.comp.hist_clip.any():
+                clip = self.comp.clip_window(res.clipped[:, self.comp_cols_dyn] | res.clipped[:, self.comp_cols_box])
+            else:  # the usual case: nothing clipped, now or in the filter's window
+                clip = np.zeros((n, self.comp_cols_dyn.size), np.bool_)
             for i, k in enumerate(self.comp_wheels):
                 out.append(InstrumentBlock(f"wheel{k}/dynamometer_compensated", first, self.rate, self.comp_names[k],
-                                           ("N", "N", "N"), f[:, 3 * i:3 * i + 3], np.zeros((f.shape[0], 0), np.int64),
+                                           ("N", "N", "N"), f[:, 3 * i:3 * i + 3], np.zeros((f.shape[0], 0), np.int32),
                                            clip[:, 3 * i:3 * i + 3]))
         self.n_out += n
         return out

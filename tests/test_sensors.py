@@ -344,6 +344,34 @@ def test_clipping_is_flagged_not_wrapped():
     assert b.code[:, 0].max() == 2**23 - 1 and b.code[:, 0].min() == -(2**23)
 
 
+def test_a_channel_read_as_a_sum_of_two_arrays_is_that_signal():
+    """The rigid wheel's dynamometer is formed inside the DAQ loop (contact force plus
+    weight times the wheel centre's acceleration): within one code of the same DAQ fed
+    the pre-formed signal, noise included, sample by sample."""
+    rng = np.random.default_rng(5)
+    a = 4500.0 + 300.0 * rng.standard_normal((6000, 3))
+    acc = 20.0 * rng.standard_normal((6000, 3))
+    summed = _bank(noise=2e-5).process_columns((a, acc), np.array([0, 0]), np.array([2, 1]),
+                                               np.array([1, -1]), np.array([-12.5, 0.0]))
+    ref = _bank(noise=2e-5).process(np.column_stack([a[:, 2] - 12.5 * acc[:, 2], a[:, 1]]))
+    assert np.abs(summed.code.astype(np.int64) - ref.code).max() <= 1
+    assert np.array_equal(summed.code[:, 1], ref.code[:, 1])
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_a_non_finite_block_is_refused_and_leaves_the_daq_as_it_was(bad):
+    x = np.random.default_rng(6).standard_normal((4000, 2)) * 100.0
+    clean = _bank(noise=2e-5)
+    want = np.concatenate([clean.process(x[:2000]).value, clean.process(x[2000:]).value])
+    b = _bank(noise=2e-5)
+    first = b.process(x[:2000]).value
+    y = x[2000:].copy()
+    y[1500, 1] = bad
+    with pytest.raises(ValueError, match="non-finite"):
+        b.process(y)
+    assert np.array_equal(np.concatenate([first, b.process(x[2000:]).value]), want)
+
+
 def test_quantisation_error_within_half_an_lsb():
     rng = np.random.default_rng(0)
     x = rng.uniform(-3e3, 3e3, (20000, 2))  # band-limited white noise peaks above its input: keep it in range
