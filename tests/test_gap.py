@@ -563,3 +563,36 @@ def test_the_responses_baseline_is_the_head_of_the_seed_0_record():
     first = lay.flat(features_of(whole, cfg).combine(np.arange(short.n_segments)))
     ok = np.isfinite(first) & np.isfinite(b)
     assert np.max(np.abs(first[ok] - b[ok])) > 0.1  # dB: what the responses were measured against before
+
+
+@pytest.mark.slow
+def test_the_out_of_round_ring_response_follows_direct_runs():
+    """ring_out_of_round's response (five 4 s runs at 4 mrad) against direct twin runs at
+    points inside its prior: within 30 % rms in the band and sleeper levels and 5 % in
+    the ring's mean forces, where scaling the dB change linearly missed by 1.2-2.2x
+    (measured: 18 % / 1 % / 22 % at 1.63 mrad, 1.82 rad)."""
+    from twin.gap.diagnosis import RING_PHASES, GapSession, Layout, ring_form
+
+    cfg = load_config(None)
+    e = LIBRARY["ring_out_of_round"]
+    hi = e.parameters[0].hi
+    at = [(1.63, 1.82), (2.5, 1.2)]
+    sess = GapSession(cfg, 2)
+    try:
+        runs = sess.runs
+        keys = [runs.submit({}, 4.0, 0)] + \
+            [runs.submit({e.name: {"amplitude_mrad": hi, "phase_rad": ph}}, 4.0, 0) for ph in RING_PHASES] + \
+            [runs.submit({e.name: {"amplitude_mrad": a, "phase_rad": ph}}, 4.0, 0) for a, ph in at]
+        feats = [runs.result(k) for k in keys]
+    finally:
+        sess.close()
+    lay = Layout(feats[0].channels, feats[0].ring_channels, cfg.track.layout.n_sleepers)
+    flat = [lay.flat(f.combine()) for f in feats]
+    grp = lay.groups()
+    form = ring_form(lay, flat[0], flat[1:6], hi)
+    for (a, ph), f in zip(at, flat[6:]):
+        d, pred = f - flat[0], form(a, ph)
+        for group, tol in ((0, 0.30), (1, 0.05), (2, 0.30)):
+            m = (grp == group) & np.isfinite(d) & np.isfinite(pred)
+            rel = np.sqrt(np.mean((d[m] - pred[m]) ** 2) / np.mean(d[m] ** 2))
+            assert rel < tol, (a, ph, group, rel)

@@ -445,3 +445,39 @@ def test_a_local_defect_away_from_the_rail_sensor_is_not_placed_by_a_thin_spread
     c = _cand("missing_clip", {"sleeper": 71.0})
     judge([c], [d], zB, zB - d, np.ones(N), np.ones(N, bool), **kw)
     assert c.site_z == pytest.approx(3.0 * 5**0.5) and not c.verdict.startswith("rejected"), c.verdict
+
+
+def test_the_out_of_round_ring_response_is_quadratic_in_power_not_linear_in_db():
+    """ring_out_of_round's response from its five runs at the top amplitude: a level
+    whose power is quadratic in the local AoA variation (even in it where the creep
+    force's own AoA is small) and a mean force linear in it are reproduced at every
+    point of the (amplitude, phase) grid; scaling the dB change of the cos/sin runs
+    linearly, as before, gets the sign wrong at the opposite phase."""
+    import math
+
+    from solver_bridge.effects import LIBRARY
+    from twin.gap.diagnosis import RING_PHASES, Layout, _ring_response
+
+    e = LIBRARY["ring_out_of_round"]
+    hi = e.parameters[0].hi
+    layout = Layout(["wheel1/dynamometer/Y"], ["wheel1/dynamometer/Y"], 100)
+    grp = layout.groups()
+    n = grp.size
+    rng = np.random.default_rng(3)
+    theta = rng.uniform(0, 2 * math.pi, n)  # each cell's place on the ring
+    b, c = rng.uniform(-0.2, 0.2, n), rng.uniform(0.05, 0.6, n)  # per mrad, per mrad^2
+    base = np.where(grp == 1, rng.uniform(-300, 300, n), rng.uniform(20, 60, n))
+
+    def truth(a, ph):
+        d = a * np.cos(2 * (theta - ph))  # mrad
+        return np.where(grp == 1, base + 15.0 * d, base + 10 * np.log10(np.maximum(1 + b * d + c * d * d, 1e-9)))
+
+    r = _ring_response(e, layout, base, [truth(hi, ph) for ph in RING_PHASES])
+    for k in rng.choice(len(r.grid), 25, replace=False):
+        p = r.grid[k]
+        np.testing.assert_allclose(r.delta[k], truth(p["amplitude_mrad"], p["phase_rad"]) - base, atol=1e-9)
+    # the old linear scaling, at the grid's top amplitude and the opposite phase
+    lin = -(truth(hi, 0.0) - base)
+    want = truth(hi, math.pi / 2) - base
+    level = grp != 1
+    assert np.mean(np.sign(lin[level]) != np.sign(want[level])) > 0.5

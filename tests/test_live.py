@@ -303,8 +303,13 @@ def test_replay_sends_the_recorded_bytes_in_order_with_the_recorded_timing(recor
     offs_rx = np.array([o[2] for o in order]) - order[0][2]
     offs_rec = (np.array([lt for _t, _h, lt in recorded]) - recorded[0][2]) / 1e9
     drift_ms = np.abs(offs_rx - offs_rec) * 1e3
-    assert np.median(drift_ms) < 2.0 and abs(offs_rx[-1] - offs_rec[-1]) < 0.02 * offs_rec[-1] + 0.005, \
-        np.percentile(drift_ms, [50, 95, 100])
+    # a replay paced at the wrong rate walks away linearly: the slope of arrival against
+    # recorded offset; a stall of the loaded machine shifts a stretch by a few ms without
+    # a slope (a 2 s recording beside two busy processes: median 3.1 ms, over the 2 ms
+    # asserted before; passes with two spinning processes beside it)
+    slope = np.polyfit(offs_rec, offs_rx, 1)[0]
+    assert abs(slope - 1.0) < 0.005 and np.median(drift_ms) < 10.0 and \
+        abs(offs_rx[-1] - offs_rec[-1]) < 0.02 * offs_rec[-1] + 0.005, (slope, np.percentile(drift_ms, [50, 95, 100]))
 
 
 def test_replay_speed_and_bad_input(recorded_run, tmp_path):

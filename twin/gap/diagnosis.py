@@ -98,8 +98,15 @@ ACCEPT_RULE = (f"An effect counts where its fitted response moves the features b
 SURROGATE_S = 4.0  # length of the effect-response runs (s of simulated time)
 GRID = 41  # fit grid per continuous parameter
 FLOOR = {"bands": 0.3, "ring": 5.0, "sleeper": 0.7}  # model-form floor of each feature's band (dB, N, dB)
-# a physics effect's response is sampled at these fractions of its prior range
+# a physics effect's response is sampled at these fractions of its prior range ...
 KNOTS = (0.0, 0.5, 1.0)
+# ... except a resonance's frequency, whose peak moves band by band on the 1/3-octave
+# scale: sampled at every third of an octave and interpolated in log(frequency) - between
+# knots farther apart the interpolation is two half-peaks, not one that moved (the
+# wheelset's mode: 4 s runs at 700 and 1300 Hz against the knots 400 / 1000 / 1600 Hz,
+# rms error 48 % and 86 % of the response, 5 % and 15 % from seven knots). (A damping
+# ratio in log(zeta) did no better than linear: 9-12 % against 4-10 %.)
+LOG_KNOTS = {"wheelset_flexibility": 7}
 CONDITION_TOLERANCE = {"preload_n": (0.01, 10.0), "speed_m_per_s": (0.01, 0.01), "angle_of_attack_rad": (0.05, 1e-4),
                        "braking_torque_nm": (0.02, 0.5), "friction_coefficient": (0.05, 0.01)}
 
@@ -270,13 +277,86 @@ class Response:
         return self.delta[next(i for i, g in enumerate(self.grid) if g == params)]
 
 
+def _log_scale(e: Effect, p: Parameter | None = None) -> bool:
+    return e.name in LOG_KNOTS and (p is None or p is e.parameters[0])
+
+
 def _knots(e: Effect, p: Parameter | None = None) -> list[float]:
     p = p or e.parameters[0]
+    if _log_scale(e, p):
+        return [float(x) for x in np.geomspace(p.lo, p.hi, LOG_KNOTS[e.name])]
     return [p.lo + f * (p.hi - p.lo) for f in KNOTS]
 
 
-def _interp_delta(x_knots: list[float], d_knots: list[NDArray[np.float64]], x: NDArray[np.float64]) -> NDArray[np.float64]:
-    xk = np.asarray(x_knots)
+def _fit_grid(e: Effect) -> NDArray[np.float64]:
+    """The fit's grid over an effect's (first, continuous) parameter, on its knots' scale."""
+    p = e.parameters[0]
+    return np.geomspace(p.lo, p.hi, GRID) if _log_scale(e) else np.linspace(p.lo, p.hi, GRID)
+
+
+# ring_out_of_round's runs: the top amplitude at phases 0, pi/4, pi/2, 3 pi/4 and pi/8, i.e.
+# the AoA variation's cos and sin patterns of either sign and their sum (_ring_response)
+RING_PHASES = (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4, math.pi / 8)
+
+
+def ring_form(layout: Layout, base: NDArray[np.float64], runs: list[NDArray[np.float64]],
+              hi: float) -> Callable[[float, float], NDArray[np.float64]]:
+    """ring_out_of_round's feature change at (amplitude, phase) from its runs at ``hi``
+    and ``RING_PHASES``. The AoA variation a cos 2(theta - phi) = x cos 2 theta + y sin 2
+    theta (x = a cos 2 phi, y = a sin 2 phi) is quasi-static (two cycles per lap), and the
+    forces it drives are linear in it: a mean force is linear in (x, y), a band level's
+    power quadratic (a sum over the positions it averages of b delta + c delta^2). So each
+    cell is a quadratic form in (x, y) - in power for the band and sleeper levels (dB), in
+    value for the ring's mean forces - which the five runs fix. Linear scaling of the dB
+    changes missed them by 30-220 % at 1-3 mrad (4 s runs; one sign of the variation
+    raises a sleeper's lateral level as much as the other: the level is even in it where
+    the creep force's own AoA is small), and a lost pad took up the rest."""
+    db = layout.groups() != 1  # band and sleeper levels; the ring's sectors are forces (N)
+
+    def lin(f: NDArray[np.float64]) -> NDArray[np.float64]:
+        out = np.array(f, dtype=float)
+        out[db] = 10.0 ** (out[db] / 10.0)
+        return out
+
+    v0 = lin(base)
+    vc, vs, vmc, vms, vd = (lin(r) for r in runs)
+    p1, q11 = (vc - vmc) / (2 * hi), (vc + vmc - 2 * v0) / (2 * hi**2)
+    p2, q22 = (vs - vms) / (2 * hi), (vs + vms - 2 * v0) / (2 * hi**2)
+    h = hi / math.sqrt(2.0)
+    q12 = (vd - v0 - (p1 + p2) * h - (q11 + q22) * h * h) / (h * h)
+
+    def at(a: float, phase: float) -> NDArray[np.float64]:
+        x, y = a * math.cos(2 * phase), a * math.sin(2 * phase)
+        v = v0 + p1 * x + p2 * y + q11 * x * x + q22 * y * y + q12 * x * y
+        out = v - v0
+        # a power the form takes below a millionth of the baseline's is the form's
+        # extrapolation, not a level: floored there
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out[db] = 10.0 * np.log10(np.maximum(v[db], 1e-6 * v0[db]) / v0[db])
+        return out
+
+    return at
+
+
+def _ring_response(e: Effect, layout: Layout, base: NDArray[np.float64], runs: list[NDArray[np.float64]]) -> Response:
+    """ring_out_of_round's response over its (amplitude, phase) grid (:func:`ring_form`)."""
+    amp_p, _ph = e.parameters
+    at = ring_form(layout, base, runs, amp_p.hi)
+    grid, dl = [], []
+    for a in np.linspace(amp_p.lo, amp_p.hi, 13):
+        for ph in np.linspace(0, math.pi, 24, endpoint=False):
+            grid.append({"amplitude_mrad": float(a), "phase_rad": float(ph)})
+            dl.append(at(float(a), float(ph)))
+    return Response(e, grid, np.stack(dl), "quadratic in the AoA variation's cos/sin parts (power of a level, "
+                                           "value of a mean force)")
+
+
+def _interp_delta(x_knots: list[float], d_knots: list[NDArray[np.float64]], x: NDArray[np.float64],
+                  log: bool = False) -> NDArray[np.float64]:
+    """Piecewise-linear interpolation of the knots' feature changes at ``x`` (in log x
+    where ``log``: every knot and point then above 0)."""
+    xk = np.log(np.asarray(x_knots, float)) if log else np.asarray(x_knots, float)
+    x = np.log(np.asarray(x, float)) if log else np.asarray(x, float)
     order = np.argsort(xk)
     xk = xk[order]
     dk = np.stack([d_knots[i] for i in order])
@@ -659,7 +739,7 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
                 continue
             if n == "ring_out_of_round":
                 hi = e.parameters[0].hi
-                pts = [{"amplitude_mrad": hi, "phase_rad": 0.0}, {"amplitude_mrad": hi, "phase_rad": math.pi / 4}]
+                pts = [{"amplitude_mrad": hi, "phase_rad": ph} for ph in RING_PHASES]
             else:
                 pts = [{e.parameters[0].name: v} for v in _knots(e)]
             phys_keys[n] = [(p, runs.submit({n: p}, Ds, 0)) for p in pts]
@@ -736,22 +816,17 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
             e = LIBRARY[n]
             deltas = [layout.flat(runs.result(k).combine()) - base0_s for _p, k in pk]
             if n == "ring_out_of_round":
-                amp_p, ph_p = e.parameters
-                hi = amp_p.hi
-                grid, dl = [], []
-                for a in np.linspace(amp_p.lo, amp_p.hi, 13):
-                    for ph in np.linspace(0, math.pi, 24, endpoint=False):
-                        c, s = math.cos(2 * ph), math.sin(2 * ph)
-                        grid.append({"amplitude_mrad": float(a), "phase_rad": float(ph)})
-                        dl.append(a / hi * (c * deltas[0] + s * deltas[1]))
-                responses[n] = Response(e, grid, np.stack(dl), "linear in the AoA variation's cos/sin parts")
+                responses[n] = _ring_response(e, layout, base0_s, [d + base0_s for d in deltas])
             else:
                 p = e.parameters[0]
                 off = e.off_value(base_in)  # the response is zero there: a fourth knot for free
+                if off is not None and ((_log_scale(e) and off <= 0) or min(abs(off - k) for k in _knots(e)) < 1e-12):
+                    off = None  # no knot in log(0), nor a second one at a knot
                 xk = ([off] if off is not None else []) + _knots(e)
                 dk = ([np.zeros_like(deltas[0])] if off is not None else []) + deltas
-                xs = np.linspace(p.lo, p.hi, GRID)
-                responses[n] = Response(e, [{p.name: float(x)} for x in xs], _interp_delta(xk, dk, xs))
+                xs = _fit_grid(e)
+                responses[n] = Response(e, [{p.name: float(x)} for x in xs],
+                                        _interp_delta(xk, dk, xs, log=_log_scale(e)))
         nB = int(np.sum(okB))
         # local effects are sited on the fit half's gap that is left once the effects acting
         # everywhere are fitted: more roughness or a heavier guiding block lifts every
