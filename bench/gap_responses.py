@@ -100,12 +100,12 @@ def main() -> None:
               "force's own AoA is small - one sign of the variation raises a sleeper's lateral level as much as the "
               "other - so the linear scaling got the sign wrong at the opposite phase; the mean forces are linear "
               "either way.",
-              "- The wheelset mode: between 1.1 and 1.58 kHz the wheel assembly's tuning (`tuned_springs`) lets the "
-              "axle's estimated lateral mode give way to 2196 Hz, at 1.6 kHz it finds the fit with both at their "
-              "targets: the response there changes more from 1542 to 1600 Hz than over the knots below, which no "
-              "interpolation follows (left for the tuning: restarting it meets every target, but on a branch where a "
-              "hub-riding rim mode and the axle swap character, and the compensation filter's test wheel then misses "
-              "by 20 % at 1.78 kHz)."]
+              "- The wheelset mode is tuned by its own spring on top of the tuned assembly (`WheelMode.tuned_alone`): "
+              "the rig's springs stay as they are and every eigenfrequency moves continuously with the mode's. The "
+              "refit of every spring it replaced re-tuned the axle's bending spring to the added mode at 1.27-1.54 kHz "
+              "and swapped branches back at 1.6 kHz (there 96 % at 1542 Hz). What is left near 1.5 kHz: the added "
+              "mode takes a kilogram of the hub's lateral mass from the axle's lateral mode, which it pushes from "
+              "2.37 to 2.99 kHz between the last two knots - the response bends there faster than between the others."]
     report(lines, write=not args.no_write)
 
 

@@ -392,7 +392,9 @@ def _wheelset(ch: TwinChange, th: dict[str, float]) -> None:
     from solver_bridge.rolling_parameters import WheelMode
 
     w = ch.inputs.wheel
-    mode = WheelMode(th["frequency_hz"], WHEELSET_MODE_MASS_KG, WHEELSET_MODE_DAMPING, 0.0, 1.0, 0.0, 1.0)
+    # added on top of the tuned rig: its spring alone is tuned, the rig's modes stay put
+    mode = WheelMode(th["frequency_hz"], WHEELSET_MODE_MASS_KG, WHEELSET_MODE_DAMPING, 0.0, 1.0, 0.0, 1.0,
+                     tuned_alone=True)
     ch.inputs = dataclasses.replace(ch.inputs, wheel=dataclasses.replace(w, flexible_modes=(*w.flexible_modes, mode)))
 
 

@@ -51,6 +51,12 @@ class WheelMode:
     direction_y: float = param(1.0, lo=-1.0, hi=1.0)
     direction_z: float = param(0.0, lo=-1.0, hi=1.0)
     hub_coupling: float = param(1.0, lo=0.0, hi=1.0, doc="share of the rim mass riding on the hub (see above)")
+    tuned_alone: bool = param(
+        False,
+        doc="a mode added on top of a tuned assembly (the gap library's wheelset_flexibility): its own spring "
+            "alone is tuned to its frequency, with the other springs as the assembly's own fit leaves them, so "
+            "the other modes keep their frequencies and the added one moves continuously with its own; false: "
+            "tuned jointly with the others (the published modes)")
 
     def _check(self, prefix: str) -> None:
         if math.hypot(self.direction_x, self.direction_y, self.direction_z) < 1e-6:

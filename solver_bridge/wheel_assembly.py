@@ -36,15 +36,17 @@ false, the published rig's reading: :func:`clamped_springs`).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import eigh
-from scipy.optimize import least_squares
+from scipy.optimize import brentq, least_squares
 
 from solver_bridge.rolling_parameters import WheelAssembly
+from solver_bridge.schema import ParameterError
 
 N_RIGID = 7
 HUB = (3, 4, 5)
@@ -161,8 +163,26 @@ def tuned_springs(p: WheelAssembly) -> tuple[NDArray[np.float64], NDArray[np.flo
     springs; those, sorted, are fitted to the sorted targets by least squares in log
     stiffness, from the uncoupled estimate (each oscillator alone: the reduced mass of
     wheel and box on the axle, each rim mass on a free hub), which keeps every spring
-    on its own mode's branch.
+    on its own mode's branch. Modes marked ``tuned_alone`` are added afterwards, one at
+    a time, each by its own spring only (:func:`_tune_added`): refitting everything
+    with them in the sorted match let an added mode take over another oscillator's
+    target as it passed it (the axle's bending spring re-tuned to a wheelset mode at
+    1.27-1.54 kHz, the axle's lateral mode pushed to 2.2 kHz, and at 1.6 kHz the
+    branches swapped back), so its effect on the twin jumped with its frequency.
     """
+    alone = [j for j, m in enumerate(p.flexible_modes) if m.tuned_alone]
+    if alone:
+        rig_idx = [j for j in range(len(p.flexible_modes)) if j not in alone]
+        rig = dataclasses.replace(p, flexible_modes=tuple(p.flexible_modes[j] for j in rig_idx))
+        k_axle, k_rig = tuned_springs(rig)
+        k_mode = np.zeros(len(p.flexible_modes))
+        k_mode[rig_idx] = k_rig
+        done = list(rig_idx)
+        for j in alone:
+            done.append(j)
+            sub = dataclasses.replace(p, flexible_modes=tuple(p.flexible_modes[i] for i in done))
+            k_mode[j] = _tune_added(sub, k_axle, k_mode[done[:-1]])
+        return k_axle, k_mode
     mw, mb = p.wheel_mass_kg, p.box_mass_kg
     mu = mw * mb / (mw + mb)
     tgt = _targets(p)
@@ -186,6 +206,52 @@ def tuned_springs(p: WheelAssembly) -> tuple[NDArray[np.float64], NDArray[np.flo
     sol = least_squares(resid, np.log(k0), xtol=1e-12, ftol=1e-12, gtol=1e-12)
     k = np.exp(sol.x)
     return k[:3], k[3:]
+
+
+def _tune_added(p: WheelAssembly, k_axle: NDArray[np.float64], k_rest: NDArray[np.float64]) -> float:
+    """The stiffness (N/m) of the last of ``p``'s modes that puts an eigenfrequency of the
+    assembly at that mode's frequency, every other spring held.
+
+    With the spring at zero the added rim mass is a zero-frequency mode below all the
+    others; infinitely stiff, it rides on the hub, whose mass already holds it - the
+    assembly without the mode. Every eigenvalue rises with the stiffness (Rayleigh), so
+    the one that starts below the target and ends above it, the (n + 1)-th with n the
+    assembly's eigenfrequencies below the target, crosses it once: a unique root,
+    continuous in the target (near another mode the two share the motion, as they do).
+    """
+    target = p.flexible_modes[-1].frequency_hz
+    base = dataclasses.replace(p, flexible_modes=p.flexible_modes[:-1])
+    M0, _c, K0, _w = _assemble(base, k_axle, k_rest)
+    n_below = int(np.sum(np.sqrt(np.clip(eigh(K0, M0, eigvals_only=True), 0.0, None)) / (2 * math.pi) < target))
+
+    def gap(logk: float) -> float:
+        M, _c, K, _w = _assemble(p, k_axle, np.append(k_rest, math.exp(logk)))
+        f = np.sqrt(np.clip(eigh(K, M, eigvals_only=True), 0.0, None)) / (2 * math.pi)
+        return math.log(max(f[n_below], 1e-300) / target)
+
+    m = p.flexible_modes[-1]
+    k0 = math.log(m.modal_mass_kg * (2 * math.pi * target) ** 2)
+    lo, hi = k0, k0
+    # a target on one of the others' frequencies is reached only in a limit (the spring at
+    # zero or rigid): within 8 decades the branch is then there to the last digits
+    span = 8 * math.log(10.0)
+    g_lo = gap(lo)
+    while g_lo >= 0.0 and lo > k0 - span:
+        lo -= math.log(10.0)
+        g_lo = gap(lo)
+    g_hi = gap(hi)
+    while g_hi <= 0.0 and hi < k0 + span:
+        hi += math.log(10.0)
+        g_hi = gap(hi)
+    if g_lo >= 0.0 or g_hi <= 0.0:
+        if min(abs(g_lo), abs(g_hi)) < 1e-6:
+            return math.exp(lo if abs(g_lo) < abs(g_hi) else hi)
+        # the added mode shares its direction with another one nearby: their coupling
+        # leaves a band no stiffness of its own spring reaches
+        raise ParameterError("wheel.flexible_modes",
+                             f"the mode at {target:g} Hz (tuned alone): with the other springs as tuned the assembly "
+                             "has no mode there - its coupling with a mode nearby leaves that band free")
+    return math.exp(brentq(gap, lo, hi, xtol=1e-13, rtol=1e-13))
 
 
 def clamped_springs(p: WheelAssembly) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

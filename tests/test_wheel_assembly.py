@@ -110,3 +110,39 @@ def test_modal_masses_must_be_a_share_of_the_wheel():
     with pytest.raises(ParameterError) as exc:
         validate(bad, "wheel.")
     assert "flexible_modes" in exc.value.field
+
+
+def test_a_mode_added_on_top_of_the_tuned_assembly_moves_alone_and_continuously():
+    """The gap library's wheelset mode is tuned by its own spring: across its prior
+    (400-1600 Hz) the assembly has an eigenfrequency at it, the rig's springs stay as
+    they were, and every eigenfrequency moves continuously with it. (Refitting all
+    springs with it in the sorted match re-tuned the axle's bending spring to it at
+    1.27-1.54 kHz and swapped branches back at 1.6 kHz.)"""
+    from solver_bridge.effects import WHEELSET_MODE_DAMPING, WHEELSET_MODE_MASS_KG
+    from solver_bridge.rolling_parameters import WheelMode
+    from solver_bridge.wheel_assembly import axle_springs
+
+    w = load_config(None).wheel
+    ka0, km0 = axle_springs(w)
+    prev = None
+    for f_hz in np.geomspace(400.0, 1600.0, 41):
+        mode = WheelMode(float(f_hz), WHEELSET_MODE_MASS_KG, WHEELSET_MODE_DAMPING, 0.0, 1.0, 0.0, 1.0, tuned_alone=True)
+        ww = dataclasses.replace(w, flexible_modes=(*w.flexible_modes, mode))
+        ka, km = axle_springs(ww)
+        np.testing.assert_array_equal(ka, ka0)
+        np.testing.assert_array_equal(km[:-1], km0)
+        f, _ = wheel_assembly_model(ww).free_modes()
+        assert np.min(np.abs(f / f_hz - 1.0)) < 1e-8
+        if prev is not None:  # 3.5 % steps of the target: no eigenfrequency jumps
+            assert np.max(np.abs(np.log(f[2:] / prev[2:]))) < 0.1
+        prev = f
+
+
+def test_an_added_mode_in_the_band_its_coupling_leaves_free_is_refused():
+    from solver_bridge.effects import WHEELSET_MODE_DAMPING, WHEELSET_MODE_MASS_KG
+    from solver_bridge.rolling_parameters import WheelMode
+
+    w = load_config(None).wheel
+    mode = WheelMode(1900.0, WHEELSET_MODE_MASS_KG, WHEELSET_MODE_DAMPING, 0.0, 1.0, 0.0, 1.0, tuned_alone=True)
+    with pytest.raises(ParameterError, match="wheel.flexible_modes"):
+        wheel_assembly_model(dataclasses.replace(w, flexible_modes=(*w.flexible_modes, mode)))
