@@ -481,3 +481,55 @@ def test_the_out_of_round_ring_response_is_quadratic_in_power_not_linear_in_db()
     want = truth(hi, math.pi / 2) - base
     level = grp != 1
     assert np.mean(np.sign(lin[level]) != np.sign(want[level])) > 0.5
+
+
+def test_a_second_effect_whose_response_overlaps_the_first_is_scored_with_the_first_refitted(monkeypatch):
+    """Two effects whose responses overlap (cos 0.8): fitted first to the whole gap, the
+    stronger one takes up the weaker's share along it, at a parameter off its own, and
+    the weaker then scores under the threshold on what is left (a heavier guiding block or
+    a wider fastening footprint lost beside a stronger effect in the bench's
+    combinations). Scored with the first fitted again beside it, both are found, near
+    their values."""
+    import twin.gap.diagnosis as D
+    from solver_bridge.effects import LIBRARY
+
+    n = 600
+    rng = np.random.default_rng(3)
+    pA = np.abs(rng.standard_normal(n))
+    pA /= np.linalg.norm(pA)
+    q = rng.standard_normal(n)
+    q -= (q @ pA) * pA
+    q /= np.linalg.norm(q)
+    pB = 0.8 * pA + 0.6 * q
+
+    def response(name: str, vec: np.ndarray, scale: float):  # noqa: ANN202
+        e = LIBRARY[name]
+        p = e.parameters[0]
+        xs = np.linspace(p.lo, p.hi, D.GRID)
+        return D.Response(e, [{p.name: float(x)} for x in xs], np.stack([(x - p.lo) / (p.hi - p.lo) * scale * vec for x in xs]))
+
+    resp = {"guiding_block_mass": response("guiding_block_mass", pA, 40.0),
+            "frequency_dependent_damping": response("frequency_dependent_damping", pB, 12.0)}
+    pa, pb = LIBRARY["guiding_block_mass"].parameters[0], LIBRARY["frequency_dependent_damping"].parameters[0]
+    truth_a, truth_b = pa.lo + 0.5 * (pa.hi - pa.lo), pb.lo + 0.9 * (pb.hi - pb.lo)
+    signal_ = 0.5 * 40.0 * pA + 0.9 * 12.0 * pB
+    one, ok = np.ones(n), np.ones(n, bool)
+
+    def found(sweeps: int) -> list[list[D.Candidate]]:
+        monkeypatch.setattr(D, "BACKFIT_SWEEPS", sweeps)
+        out = []
+        for seed in range(20):
+            r = np.random.default_rng(100 + seed)
+            gA, gB = signal_ + r.standard_normal(n), signal_ + r.standard_normal(n)
+            out.append(D._select(resp, gA, one, ok, gB, one, ok, n)[0])
+        return out
+
+    sweeps = D.BACKFIT_SWEEPS
+    greedy = found(0)
+    assert sum(len(s) == 2 for s in greedy) <= 10  # the failure this guards against
+    joint = found(sweeps)
+    assert all(sorted(c.name for c in s) == sorted(resp) for s in joint)
+    a = np.array([next(c for c in s if c.name == "guiding_block_mass").params[pa.name] for s in joint])
+    b = np.array([next(c for c in s if c.name == "frequency_dependent_damping").params[pb.name] for s in joint])
+    assert abs(np.mean(a) - truth_a) < 0.05 * (pa.hi - pa.lo)
+    assert abs(np.mean(b) - truth_b) < 0.15 * (pb.hi - pb.lo)

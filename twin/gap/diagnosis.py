@@ -14,9 +14,11 @@ it, and how far it shrinks on data not used for the fit.
    physics effects (same roughness seed as the baseline, so the change is free of
    roughness scatter; linear interpolation between them). Its parameters are fitted to
    half A (least squares in z) and it is scored on half B: the drop of chi-square,
-   less ``ln(N)`` per parameter (BIC). Greedy forward selection adds effects while one
-   still scores above ``MIN_SCORE``; no candidate above it: the gap is reported as
-   unexplained where it stays significant.
+   less ``ln(N)`` per parameter (BIC). Forward selection adds effects while one still
+   scores above ``MIN_SCORE`` - each later candidate scored with the effects already
+   chosen fitted again beside it (backfitting), so a first effect that took up part of
+   an overlapping one's signature does not hide it; no candidate above it: the gap is
+   reported as unexplained where it stays significant.
 3. **How far it shrinks.** The twin is re-run with the selected effects at their fitted
    parameters, and the held-out gap before and after is compared per band and overall.
 """
@@ -928,23 +930,69 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
 def _select(responses: dict[str, Response], gA, sA, okA, gB, sB, okB, nB: int  # noqa: ANN001
             ) -> tuple[list[Candidate], list[Candidate], NDArray[np.float64]]:
     """Forward selection: the best-scoring effect on the gap left by those already
-    chosen, while it scores ``MIN_SCORE`` (at most ``MAX_EFFECTS``). Returns the selected,
-    the first round's ranking and the sum of the selected responses."""
+    chosen, while it scores ``MIN_SCORE`` (at most ``MAX_EFFECTS``). From the second
+    round on a candidate is scored with the chosen effects fitted again beside it
+    (:func:`_backfit`): its score is the held-out chi-square the whole set then gains
+    over the chosen ones alone, less its penalty, and the chosen take the refitted
+    parameters with it. Returns the selected, the first round's ranking and the sum of
+    the selected responses."""
     selected: list[Candidate] = []
     chosen_delta = np.zeros_like(gA)
     ranking: list[Candidate] = []
+    zB_of = lambda g: np.where(okB, g / np.where(okB, sB, 1.0), 0.0)  # noqa: E731
     for _round in range(MAX_EFFECTS):
-        cands = [_fit(resp, gA - chosen_delta, sA, okA, gB - chosen_delta, sB, okB, nB)
-                 for n, resp in responses.items() if all(c.name != n for c in selected)]
-        cands.sort(key=lambda c: -c.score)
+        trials: list[tuple[Candidate, list[Candidate], NDArray[np.float64]]] = []
+        chi_now = float(loss(zB_of(gB - chosen_delta)))
+        for n, resp in responses.items():
+            if any(c.name == n for c in selected):
+                continue
+            c = _fit(resp, gA - chosen_delta, sA, okA, gB - chosen_delta, sB, okB, nB)
+            if not selected:
+                trials.append((c, [c], np.nan_to_num(resp.at(c.params))))
+                continue
+            # scored with the chosen ones fitted again beside it: what the set gains by it
+            sel, dsum = _backfit(responses, [*selected, c], gA, sA, okA, gB, sB, okB, nB)
+            joint = float(chi_now - loss(zB_of(gB - dsum)) - sel[-1].penalty)
+            trials.append((dataclasses.replace(sel[-1], score=joint), sel, dsum))
+        trials.sort(key=lambda t: -t[0].score)
         if not ranking:
-            ranking = cands
-        if not cands or cands[0].score < MIN_SCORE:
+            ranking = [t[0] for t in trials]
+        if not trials or trials[0][0].score < MIN_SCORE:
             break
-        best = cands[0]
-        selected.append(best)
-        chosen_delta = chosen_delta + np.nan_to_num(responses[best.name].at(best.params))
+        best, sel, chosen_delta = trials[0]
+        selected = [*sel[:-1], best]
     return selected, ranking, chosen_delta
+
+
+BACKFIT_SWEEPS = 4
+
+
+def _backfit(responses: dict[str, Response], selected: list[Candidate], gA, sA, okA, gB, sB, okB,  # noqa: ANN001
+             nB: int) -> tuple[list[Candidate], NDArray[np.float64]]:
+    """Each selected effect fitted again on the gap the others leave, sweep by sweep
+    until no parameter moves (at most ``BACKFIT_SWEEPS``): the first effect chosen was
+    fitted to the whole gap, so where two responses overlap it took up part of the
+    second's signature at a parameter off its own - a heavier guiding block or a wider
+    fastening footprint beside a frequency-dependent damping then scored under
+    ``MIN_SCORE`` on what was left, and the first kept its biased value. Returns the
+    refitted candidates (their scores now each given the others) and their responses'
+    sum."""
+    def d(c: Candidate) -> NDArray[np.float64]:
+        return np.nan_to_num(responses[c.name].at(c.params))
+
+    sel = list(selected)
+    if len(sel) < 2:
+        return sel, sum((d(c) for c in sel), np.zeros_like(gA))
+    for _sweep in range(BACKFIT_SWEEPS):
+        moved = False
+        for i, c in enumerate(sel):
+            rest = sum((d(o) for j, o in enumerate(sel) if j != i), np.zeros_like(gA))
+            new = _fit(responses[c.name], gA - rest, sA, okA, gB - rest, sB, okB, nB)
+            moved |= new.params != c.params
+            sel[i] = new
+        if not moved:
+            break
+    return sel, sum((d(c) for c in sel), np.zeros_like(gA))
 
 
 def local_gap(responses: dict[str, Response], gA, sA, okA, gB, sB, okB, nB: int  # noqa: ANN001
