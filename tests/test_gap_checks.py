@@ -153,3 +153,26 @@ def test_a_p2_that_cannot_be_computed_is_a_row_that_says_why(monkeypatch):
     assert "sleeper passing x1" in names and "P2" not in names
     z = rows[names.index("sleeper passing x1") + 1]["channels"]["wheel1/dynamometer/Z"]
     assert z["gap_db"] == 0.0  # the same record on both sides
+
+
+def test_a_faulty_channel_found_by_the_checks_stays_out_of_the_fit():
+    """A gain fault on wheel 2's Z leaves out that channel's bands and ring sectors and the
+    sleeper bands read on Z (the held-out half's are wheel 2's); swapped axes the whole
+    dynamometer; mains hum nothing (its lines are narrow)."""
+    from twin.gap.checks import Finding
+    from twin.gap.diagnosis import N_SLEEPER_BANDS, Layout, faulty_cells
+    from twin.gap.features import SLEEPER_AXES
+
+    dyn = [f"wheel{k}/dynamometer/{a}" for k in (1, 2) for a in "XYZ"]
+    layout = Layout([*dyn, "wheel1/axlebox/Z", "track/s075/rail/Z"], dyn, 100)
+    gain = faulty_cells(layout, [Finding("gain", "wheel2/dynamometer/Z", "")])
+    u = layout.unflat(gain)
+    assert u["bands"][layout.channels.index("wheel2/dynamometer/Z")].all()
+    assert u["bands"].sum() == u["bands"].shape[1]
+    assert u["ring"][layout.ring_channels.index("wheel2/dynamometer/Z")].all() and u["ring"].sum() == u["ring"].shape[1]
+    sl = u["sleeper"].reshape(N_SLEEPER_BANDS, -1)
+    assert [bool(r.all()) for r in sl] == [ax == "Z" for ax in SLEEPER_AXES] and not any(r.any() and not r.all() for r in sl)
+    swap = layout.unflat(faulty_cells(layout, [Finding("axis", "wheel1/dynamometer/X", "")]))
+    assert [bool(r.all()) for r in swap["bands"]] == [c.startswith("wheel1/dynamometer/") for c in layout.channels]
+    assert swap["sleeper"].all()
+    assert not faulty_cells(layout, [Finding("mains", "wheel1/axlebox/Z", ""), Finding("preload", "wheel*/dynamometer/Z", "")]).any()

@@ -156,6 +156,43 @@ class Layout:
                 "sleeper": v[b:]}
 
 
+# the sensor faults the checks find (twin.gap.checks): a channel so read is no evidence of
+# the twin's physics, so its cells stay out of the fit and of the report's gap. Mains hum
+# is not among them: its lines are narrow, the rest of the channel is sound.
+SENSOR_FAULTS = ("gain", "axis", "dead", "dropout", "clipping")
+
+
+def faulty_cells(layout: Layout, findings: Sequence[Any]) -> NDArray[np.bool_]:
+    """The feature cells a sensor fault found by the checks makes unusable: the channel's
+    band levels, its ring sectors, and for a wheel's dynamometer axis the sleeper bands
+    read on that axis (the held-out half's sleeper levels are wheel 2's, the fit half's
+    wheel 1's). An axis fault (swapped or reversed) spoils the whole dynamometer. With a
+    gain fault in the fit, a wheel's Z 5-20 % high came out as more roughness (10 s,
+    gain 1.05-1.2: "partly explained by roughness_level"), swapped axes as a
+    frequency-dependent damping."""
+    bad = np.zeros(sum(layout.sizes.values()), bool)
+    u = layout.unflat(bad)  # views on bad
+    sl = u["sleeper"].reshape(N_SLEEPER_BANDS, -1)
+    for f in findings:
+        if f.kind not in SENSOR_FAULTS:
+            continue
+        chans = [f.channel]
+        if f.kind == "axis":
+            inst = f.channel.rsplit("/", 1)[0]
+            chans = [c for c in layout.channels if c.rsplit("/", 1)[0] == inst]
+        for c in chans:
+            if c in layout.channels:
+                u["bands"][layout.channels.index(c)] = True
+            if c in layout.ring_channels:
+                u["ring"][layout.ring_channels.index(c)] = True
+            parts = c.split("/")
+            if len(parts) == 3 and parts[0].startswith("wheel") and parts[1] == "dynamometer":
+                for j, ax in enumerate(SLEEPER_AXES):
+                    if ax == parts[2]:
+                        sl[j] = True
+    return bad
+
+
 def _pooled_var(layout: Layout, var: NDArray[np.float64], dof: int) -> NDArray[np.float64]:
     """Seed variance from a few seeds (``dof`` = seeds - 1) is itself noisy: never below
     the variance its row's median says, nor, for a band, the one the median over the
@@ -664,6 +701,15 @@ def _verdict(share: float, residual: float, where: str) -> str:
     return f"rejected: it removes {100 * share:.0f} % of the held-out gap {where} (needs {100 * PARTIAL_SHARE:.0f} %)"
 
 
+def _left_out(findings: Sequence[Any]) -> str:
+    """The statement's tail naming the channels a sensor fault kept out of the fit."""
+    bad = [f for f in findings if f.kind in SENSOR_FAULTS]
+    if not bad:
+        return ""
+    return " (in the sound channels; left out, a sensor fault found by the checks: " + \
+        "; ".join(f"{f.channel} ({f.kind})" for f in bad) + ")"
+
+
 def statement(selected: list[Candidate], unexplained: list[str], where: list[str]) -> str:
     """The diagnosis in one sentence, by the acceptance rule."""
     ok = [c for c in selected if c.verdict in ("explains", "partly explains")]
@@ -787,6 +833,10 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
         yB, sB = half(B, varB, 2)  # held out: odd segments, and wheel 2's
         gA, gB = yA - muA, yB - muB
         okA, okB = np.isfinite(gA) & np.isfinite(sA), np.isfinite(gB) & np.isfinite(sB)
+        faulty = faulty_cells(layout, findings)
+        if faulty.any():
+            okA, okB = okA & ~faulty, okB & ~faulty
+            say(f"checks: {int(faulty.sum())} feature cells of the faulty channels left out of the fit")
         zA = np.where(okA, gA / sA, 0.0)
         zB = np.where(okB, gB / sB, 0.0)
         y_all = layout.flat(meas.combine())
@@ -920,7 +970,8 @@ def diagnose(measured: Record, cfg: RigConfig, effect_names: Sequence[str] | Non
                          where, timing, runs.n_runs - n_runs0 + 1 + n_verify, y_all, mu,
                          twin_after, charac, okB, findings, view, rejected,
                          "no effect fitted: the data's operating condition is not the file's (see the checks)"
-                         if any(f.blocks_fitting for f in findings) else statement(selected, unexplained, where),
+                         if any(f.blocks_fitting for f in findings) else statement(selected, unexplained, where)
+                         + _left_out(findings),
                          z_rep, sited_after)
     finally:
         if session is None:
