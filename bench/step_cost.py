@@ -4,7 +4,7 @@ measured ground for a fast rolling model (issue 21).
     .venv/bin/python bench/step_cost.py [--no-write]
 
 One core. Per configuration and rolling speed, microseconds per kernel step (best of
-two 2 s runs; 51200 steps per simulated second, so 10x real time is 1.95 us per step):
+three 2 s runs; 51200 steps per simulated second, so 10x real time is 1.95 us per step):
 
 - ``exact``: the default rig, every kept track mode stepped;
 - ``lumped 1 kHz``: the modes above 1 kHz lumped per wheel and bank (``lump_above_hz``);
@@ -97,7 +97,7 @@ def main() -> None:
         cost = []
         for v in SPEEDS:
             best = np.inf
-            for _rep in range(2):
+            for _rep in range(3):
                 run = rolling.RollingRun(cfg_for(split, v).rolling_inputs(), duration_s=2.0)
                 t = time.perf_counter()
                 for _b in run.blocks(2.0):
@@ -132,7 +132,7 @@ def main() -> None:
 
     lines = ["## Rolling step cost (issue 21)", "",
              f"Command: `.venv/bin/python bench/step_cost.py` on one core ({time.strftime('%Y-%m-%d')}, "
-             f"{time.perf_counter() - t_all:.0f} s). Microseconds per kernel step (best of two 2 s runs; "
+             f"{time.perf_counter() - t_all:.0f} s). Microseconds per kernel step (best of three 2 s runs; "
              "51200 steps per simulated second: 10x real time is 1.95 us per step, 20x 0.98 us); the last column "
              "the cost per m/s of speed (the knots passed, one every 0.5 mm per wheel), fitted over the three.", "",
              "| configuration | track states | " + " | ".join(f"{v:g} m/s" for v in SPEEDS) + " | per m/s |",
@@ -147,13 +147,15 @@ def main() -> None:
         lines.append(f"| {label} | {np.nanmax(np.abs(d[lo])):.1f} | {np.nanmax(np.abs(d)):.1f} | "
                      f"{CENTRES[j]:.0f} Hz {d[j]:+.1f} |")
     exact, gone = rows[0][2][1], rows[-1][2][1]
-    lines += ["", f"At the nominal speed the exact model's step is {exact:.2f} us, of which {exact - gone:.2f} us is "
-              f"the track's {rows[0][1]} modes and {gone:.2f} us everything else (the contact solve, the two wheel "
-              "assemblies, the knots, the outputs): that part alone is "
-              f"{1e6 / (51200 * gone):.1f}x real time. A fast model that keeps this kernel's structure cannot reach 10x "
-              "however small its track, and lumping every mode is not one either: the clusters' sensor readout "
-              "(the cluster transfer over the root of its residue) is ill-conditioned where a cluster hardly moves "
-              "the contact in a direction, which is what the rail sensor's X and the contact's X bands show above."]
+    lines += ["", f"At the nominal speed the exact model's step is {exact:.2f} us; with the track nearly gone it is "
+              f"{gone:.2f} us, {rows[-1][1]} lumped states still in it: the contact solve, the two wheel assemblies, the "
+              f"knots and the outputs cost most of that, so this kernel's structure runs at {1e6 / (51200 * gone):.1f}x "
+              "real time at best, however small its track - a 10x model needs a leaner step as well as a smaller "
+              "track. And lumping every mode above 100 Hz is not that track: the contact's X and the wheel's X some "
+              "7 dB high at 400 Hz (the sleepers' longitudinal motions on the pads, clustered) and the rail sensor's "
+              "pass-by far off above 3 kHz (a cluster of one frequency carries no propagation delay to the sensor, "
+              "`solver_bridge/lumping.py`), against the 1 dB / 2 dB the issue asks. Timings on this 2-core machine "
+              "scatter by about 1 us between runs; the speed column is a rough fit."]
     report(lines, write=not args.no_write)
 
 
