@@ -40,34 +40,31 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 SPEEDS = (1.8, 3.61, 7.2)
-CENTRES = np.array([10 ** (k / 10) for k in range(20, 41)])  # 100 Hz .. 10 kHz
 
 
 def _bands(x: np.ndarray, fs: float) -> np.ndarray:
-    f, p = signal.welch(x - x.mean(axis=0), fs, nperseg=4096, axis=0)
-    df = f[1] - f[0]
-    return np.array([10 * np.log10(np.sum(p[(f >= c * 2 ** (-1 / 6)) & (f < c * 2 ** (1 / 6))], axis=0) * df + 1e-30)
-                     for c in CENTRES])
+    """(n, ch) -> (bands from 100 Hz, ch): the gap features' 1/3-octave sums of a Welch PSD."""
+    from twin.gap.features import BAND_CENTRES_HZ, _third_octaves
+
+    f, p = signal.welch(x.T - x.mean(axis=0)[:, None], fs, nperseg=4096, axis=-1)
+    return _third_octaves(f, p)[:, BAND_CENTRES_HZ >= 99.0].T
 
 
 def _passby(z: dict, fs: float, circ: float, sensor_arc: float, span: float) -> np.ndarray:
-    """The rail sensor's band levels over the one-span windows centred on its sleeper."""
-    acc = 0.0
-    n = 0
+    """The rail sensor's band levels over the one-span windows centred on its sleeper
+    (:func:`sensors.instruments.passby_windows`), the windows' periodograms averaged."""
+    from sensors.instruments import passby_windows
+    from twin.gap.features import BAND_CENTRES_HZ, _third_octaves
+
+    acc, n = 0.0, 0
     for k in (1, 2):
-        arc = np.mod(z[f"w{k}_position"] - sensor_arc + circ / 2, circ) - circ / 2
-        idx = np.flatnonzero(np.abs(arc) < span / 2)
-        for r in np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1) if idx.size else []:
-            if r[0] == 0 or r[-1] == arc.size - 1:
-                continue
-            seg = z["rail_accel_s075"][r]
-            f, p = signal.periodogram(seg - seg.mean(axis=0), fs, window="hann", nfft=4096, axis=0)
-            acc = acc + p
-            n += 1
-    df = f[1] - f[0]
-    P = acc / max(n, 1)
-    return np.array([10 * np.log10(np.sum(P[(f >= c * 2 ** (-1 / 6)) & (f < c * 2 ** (1 / 6))], axis=0) * df + 1e-30)
-                     for c in CENTRES])
+        for a, b in passby_windows(z[f"w{k}_position"], sensor_arc, span, circ):
+            if a == 0 or b >= z["rail_accel_s075"].shape[0]:
+                continue  # a pass-by cut by the record's ends is not a whole window
+            seg = z["rail_accel_s075"][a:b].T
+            f, p = signal.periodogram(seg - seg.mean(axis=-1, keepdims=True), fs, window="hann", nfft=4096, axis=-1)
+            acc, n = acc + p, n + 1
+    return _third_octaves(f, acc / max(n, 1))[:, BAND_CENTRES_HZ >= 99.0].T
 
 
 def main() -> None:
@@ -121,6 +118,9 @@ def main() -> None:
     circ = float(spans.sum())
     sensor_arc = float(np.concatenate([[0.0], np.cumsum(spans)])[lay.sensor_sleeper - 1])
     span = float(spans[lay.sensor_sleeper - 1])
+    from twin.gap.features import BAND_CENTRES_HZ
+
+    CENTRES = BAND_CENTRES_HZ[BAND_CENTRES_HZ >= 99.0]  # noqa: N806
     lo = CENTRES <= 5100
     diffs = []
     for key, label in (("w1_contact_force", "wheel 1 contact force"), ("w1_wheel_accel", "wheel 1 acceleration"),
