@@ -14,6 +14,8 @@ lateral bending and torsion of a flat-bottom rail.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -129,6 +131,44 @@ def rectangle_torsion_constant(a_m: float, b_m: float) -> float:
 def rectangle_shear_coefficient(nu: float) -> float:
     """Cowper's (1966) Timoshenko shear coefficient of a solid rectangle."""
     return 10.0 * (1.0 + nu) / (12.0 + 11.0 * nu)
+
+
+@dataclass(frozen=True)
+class BarSection:
+    """Section properties of a straight bar: area (m^2), second moments about the
+    horizontal and the vertical axis (m^4), Saint-Venant torsion constant (m^4) and the
+    Timoshenko shear coefficients for vertical and horizontal shear."""
+
+    area_m2: float
+    i_vertical_m4: float
+    i_horizontal_m4: float
+    torsion_m4: float
+    kappa_vertical: float
+    kappa_horizontal: float
+
+
+def bar_section(width_m: float, height_m: float, wall_m: float, nu: float) -> BarSection:
+    """A solid rectangle (``wall_m`` = 0) or a closed rectangular tube of wall ``wall_m``.
+
+    The tube decouples a bar's mass from its bending stiffness and its vertical from its
+    horizontal bending: a steel sleeper made from a hollow section has the mass of a thin
+    bar and the bending stiffness of a thick one. Tube torsion by Bredt (thin-walled, at
+    the wall's mid-line); its shear coefficients are the walls parallel to the shear
+    (Cowper's thin-walled box: the webs carry it) over the whole area.
+    """
+    b, h, t = width_m, height_m, wall_m
+    if t <= 0.0:
+        return BarSection(b * h, b * h**3 / 12.0, h * b**3 / 12.0, rectangle_torsion_constant(b, h),
+                          rectangle_shear_coefficient(nu), rectangle_shear_coefficient(nu))
+    bi, hi = b - 2.0 * t, h - 2.0 * t
+    area = b * h - bi * hi
+    bm, hm = b - t, h - t
+    return BarSection(
+        area, (b * h**3 - bi * hi**3) / 12.0, (h * b**3 - hi * bi**3) / 12.0,
+        2.0 * t * bm**2 * hm**2 / (bm + hm),
+        min(2.0 * t * h / area, rectangle_shear_coefficient(nu)),
+        min(2.0 * t * b / area, rectangle_shear_coefficient(nu)),
+    )
 
 
 def rigid_offset(offset_m: Array) -> Array:

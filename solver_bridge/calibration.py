@@ -28,7 +28,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from solver_bridge.frf import Peak, describe_peak, find_accelerance_peaks, frequency_grid, hammer_vectors, point_receptance
-from solver_bridge.schema import validate
+from solver_bridge.schema import ParameterError, validate
 from solver_bridge.track_model import assemble
 from solver_bridge.track_parameters import TrackParameters
 
@@ -92,6 +92,19 @@ LONGITUDINAL_FIT: tuple[FitParameter, ...] = (
     FitParameter("joints.axial_n_per_m", 1e5, 1e10, "N/m", "compression modes of the sections"),
 )
 FIT_SETS = {"z": VERTICAL_FIT, "y": LATERAL_FIT, "x": LONGITUDINAL_FIT}
+# a tube sleeper (sleeper.wall_thickness_m > 0) adds its wall to the vertical set: with it
+# the sleeper's mass (T1) and its bending (T3) are set apart
+TUBE_WALL = FitParameter("sleeper.wall_thickness_m", 8e-4, 8e-3, "m",
+                         "sleeper mass apart from its bending (T1 against T3); a tube of this wall")
+
+
+def fit_set(params: TrackParameters, direction: str) -> tuple[FitParameter, ...]:
+    """The fitted set for ``direction`` on this track: the tube's wall joins the vertical
+    set when the sleeper is a tube (a solid sleeper has no wall to fit)."""
+    fit = FIT_SETS[direction]
+    if direction == "z" and params.sleeper.wall_thickness_m > 0.0:
+        fit = fit + (TUBE_WALL,)
+    return fit
 
 
 def get_path(record: Any, path: str) -> float:
@@ -360,7 +373,7 @@ def calibrate(
     scans a scrambled Sobol design of the box and starts the local fit from its best
     point (the starting configuration competes too).
     """
-    fit = FIT_SETS[targets.direction] if fit is None else fit
+    fit = fit_set(params, targets.direction) if fit is None else fit
     validate(params)
     span = params.layout.circumference_m / params.layout.n_sleepers
     fmin = 0.6 * targets.peaks[0].f_hz
@@ -383,7 +396,10 @@ def calibrate(
             return cache[key]
         if len(history) >= budget:
             raise _BudgetSpent
-        peaks = model_peaks(build(u), targets.direction, fmin, fmax, n_freq, anti=any(t.anti for t in targets.peaks))
+        try:
+            peaks = model_peaks(build(u), targets.direction, fmin, fmax, n_freq, anti=any(t.anti for t in targets.peaks))
+        except ParameterError:
+            peaks = []  # a corner of the box no rig can take (a tube's wall over half its section)
         matches = match_peaks(targets.peaks, peaks, span)
         res = []
         for t, (pk, ok) in zip(targets.peaks, matches):

@@ -34,6 +34,7 @@ from solver_bridge.calibration import (
     KIND_MISMATCH_COST,
     LATERAL_FIT,
     LONGITUDINAL_FIT,
+    TUBE_WALL,
     VERTICAL_FIT,
     FitParameter,
     Target,
@@ -53,7 +54,7 @@ from solver_bridge.frf import (
 )
 from solver_bridge.p2 import peak_hz, transfer_from_track
 from solver_bridge.rolling_parameters import ContactParameters, OperatingCondition, WheelAssembly
-from solver_bridge.schema import validate
+from solver_bridge.schema import ParameterError, validate
 from solver_bridge.track_model import assemble
 from solver_bridge.track_parameters import TrackParameters
 
@@ -81,6 +82,13 @@ JOINT_FIT: tuple[FitParameter, ...] = (
     + (FitParameter("wheel.guiding_block_mass_kg", 2.0, 60.0, "kg",
                     "unsprung mass below the primary suspension (P2); a steel block on two guiding shafts"),)
 )
+
+
+def joint_fit_for(track: TrackParameters) -> tuple[FitParameter, ...]:
+    """The joint set on this track: a tube sleeper's wall joins it (``calibration.fit_set``)."""
+    if track.sleeper.wall_thickness_m > 0.0:
+        return JOINT_FIT + _track((TUBE_WALL,))
+    return JOINT_FIT
 
 
 @dataclass(frozen=True)
@@ -266,7 +274,7 @@ def with_sensor_in_section(track: TrackParameters, spans_after_joint: float) -> 
 def joint_calibrate(
     rig: RigModel,
     targets: RigTargets,
-    fit: tuple[FitParameter, ...] = JOINT_FIT,
+    fit: tuple[FitParameter, ...] | None = None,
     max_evaluations: int = 200,
     global_samples: int = 0,
     seed: int = 0,
@@ -284,6 +292,8 @@ def joint_calibrate(
     """
     validate(rig.track)
     validate(rig.wheel)
+    if fit is None:
+        fit = joint_fit_for(rig.track)
     scanned: list[tuple[float, float]] = []
     if sensor_positions_spans:
         for k in sensor_positions_spans:
@@ -306,6 +316,8 @@ def joint_calibrate(
     def build(u: NDArray[np.float64]) -> RigModel:
         return apply_fit(rig, fit, lo * (hi / lo) ** np.clip(u, 0.0, 1.0))
 
+    n_res = [0]
+
     def ev(u: NDArray[np.float64], spend: bool = True) -> Evaluation:
         key = np.round(u, 12).tobytes()
         if key in cache:
@@ -313,7 +325,13 @@ def joint_calibrate(
         if spend and count[0] >= max_evaluations:
             raise _BudgetSpent
         count[0] += 1
-        e = evaluate_rig(build(u), targets, n_freq)
+        try:
+            e = evaluate_rig(build(u), targets, n_freq)
+        except ParameterError:
+            # a corner of the box no rig can take (a tube's wall over half its section):
+            # every peak missed
+            e = Evaluation(np.full(n_res[0] or 1, 0.5), {}, None)
+        n_res[0] = n_res[0] or e.residuals.size
         cost = float(e.residuals @ e.residuals)
         if cost < best[0]:
             best[0], best[1], best[2] = cost, np.array(u, float), e
@@ -357,5 +375,5 @@ def joint_calibrate(
                        count[0] + len(scanned), scanned)
 
 
-__all__ = ["RigModel", "RigTargets", "JOINT_FIT", "load_rig_targets", "evaluate_rig", "joint_calibrate",
+__all__ = ["RigModel", "RigTargets", "JOINT_FIT", "joint_fit_for", "load_rig_targets", "evaluate_rig", "joint_calibrate",
            "JointResult", "Target"]

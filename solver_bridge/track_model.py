@@ -18,9 +18,8 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from solver_bridge.beam import (
+    bar_section,
     offset_link,
-    rectangle_shear_coefficient,
-    rectangle_torsion_constant,
     rigid_offset,
     timoshenko_beam,
 )
@@ -222,15 +221,13 @@ def assemble(params: TrackParameters) -> TrackModel:
 
     # sleepers: element x radial, y along the rail (width b), z vertical (height h)
     b_w, h = slp.width_m, slp.height_m
-    a_s = b_w * h
-    i_vert = b_w * h**3 / 12.0  # about the element's y: vertical bending
-    i_horz = h * b_w**3 / 12.0
-    j_s = rectangle_torsion_constant(b_w, h)
-    kappa = rectangle_shear_coefficient(mat.poisson_ratio)
+    sec = bar_section(b_w, h, slp.wall_thickness_m, mat.poisson_ratio)
     for a, b in mesh.sleeper_elements:
         R = _element_frame(mesh.positions[a], mesh.positions[b], up)
         L = float(np.linalg.norm(mesh.positions[b] - mesh.positions[a]))
-        ke, me = beam(L, E, G, mat.density_kg_m3, a_s, i_vert, i_horz, j_s, kappa, kappa)
+        # element y is along the rail: i_vertical (about y) is the sleeper's vertical bending
+        ke, me = beam(L, E, G, mat.density_kg_m3, sec.area_m2, sec.i_vertical_m4, sec.i_horizontal_m4,
+                      sec.torsion_m4, sec.kappa_horizontal, sec.kappa_vertical)
         T = _to_nodes(R, mesh.frames[a], mesh.frames[b])
         dofs = np.concatenate([node_dofs(a), node_dofs(b)])
         K["sleeper"].add(dofs, T.T @ ke @ T)

@@ -151,10 +151,19 @@ class Sleeper:
     rail_seat_offset_m: float = param(
         0.0, unit="m", lo=-1.0, hi=1.0, doc="rail seat position from the sleeper middle, towards the ring centre"
     )
+    wall_thickness_m: float = param(
+        0.0, unit="m", lo=0.0, hi=0.25,
+        doc="0: a solid bar; > 0: a closed rectangular steel tube of this wall (width x height outside). A "
+            "solid bar ties the sleeper's mass, its vertical and its in-plane bending to two dimensions; the "
+            "tube sets them apart (its wall the mass, its height the vertical bending, its width the bending "
+            "in the plane of the track)",
+    )
 
     def _check(self, prefix: str) -> None:
         if abs(self.rail_seat_offset_m) >= 0.5 * self.length_m:
             raise ParameterError(prefix + "rail_seat_offset_m", "rail seat must lie on the sleeper")
+        if self.wall_thickness_m >= 0.5 * min(self.width_m, self.height_m):
+            raise ParameterError(prefix + "wall_thickness_m", "a tube's wall must be under half its width and height")
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
-from solver_bridge.beam import plane_bending, rigid_offset, timoshenko_beam
+from solver_bridge.beam import bar_section, plane_bending, rigid_offset, timoshenko_beam
 
 
 def timoshenko_ss_frequency(n: int, span_m: float, E: float, G: float, rho: float, A: float, I: float, kappa: float) -> float:
@@ -86,3 +86,56 @@ def test_warping_constant_of_a_thin_i_section_matches_thin_walled_theory():
     iw_thin = tf * b**3 * h**2 / 24
     assert abs(p.warping_constant_m6 / iw_thin - 1) < 0.1
     assert abs(p.shear_centre_height_m - H / 2) < 5e-4
+
+
+def _free_free_bending_hz(section, length_m: float, n_el: int = 30) -> float:
+    """Lowest vertical free-free bending of a straight steel bar of ``section`` (plane
+    Timoshenko elements)."""
+    E, G, rho = 210e9, 210e9 / 2.6, 7850.0
+    le = length_m / n_el
+    K = np.zeros((2 * n_el + 2,) * 2)
+    M = np.zeros_like(K)
+    for e in range(n_el):
+        k, m = plane_bending(le, E * section.i_vertical_m4, section.kappa_vertical * G * section.area_m2,
+                             rho * section.area_m2, rho * section.i_vertical_m4)
+        d = slice(2 * e, 2 * e + 4)
+        K[d, d] += k
+        M[d, d] += m
+    w2 = sla.eigh(K, M, eigvals_only=True)
+    return float(np.sqrt(w2[2]) / (2 * np.pi))  # two rigid-body modes first
+
+
+def test_bar_section_solid_and_tube_limits():
+    b, h = 0.06, 0.022
+    solid = bar_section(b, h, 0.0, 0.3)
+    assert np.isclose(solid.area_m2, b * h) and np.isclose(solid.i_vertical_m4, b * h**3 / 12)
+    assert np.isclose(solid.i_horizontal_m4, h * b**3 / 12)
+    # a wall that nearly fills the section is the solid bar
+    full = bar_section(b, h, 0.5 * h * (1 - 1e-9), 0.3)
+    assert np.isclose(full.area_m2, solid.area_m2, rtol=1e-6)
+    assert np.isclose(full.i_vertical_m4, solid.i_vertical_m4, rtol=1e-6)
+    # thin wall: the flanges' parallel-axis term and the webs' own bending
+    t = 0.001
+    thin = bar_section(b, h, t, 0.3)
+    hm, bm = h - t, b - t
+    i_thin = 2 * bm * t * (hm / 2) ** 2 + 2 * t * hm**3 / 12
+    assert abs(thin.i_vertical_m4 / i_thin - 1) < 0.05
+    # Bredt: J = 4 A_m^2 t / perimeter
+    assert np.isclose(thin.torsion_m4, 4 * (bm * hm) ** 2 * t / (2 * (bm + hm)))
+    assert 0 < thin.kappa_vertical < thin.kappa_horizontal < solid.kappa_vertical
+
+
+def test_tube_sleeper_bends_higher_than_the_solid_bar_of_its_mass():
+    """The tube sets a sleeper's mass apart from its bending: at the mass of a solid 60 x 7.6 mm bar a
+    3 mm tube 60 x 22 mm bends about twice as high (Euler-Bernoulli's free-free beam, less the
+    tube's shear)."""
+    L = 0.34
+    tube = bar_section(0.06, 0.022, 0.003, 0.3)
+    solid = bar_section(0.06, tube.area_m2 / 0.06, 0.0, 0.3)
+    assert np.isclose(tube.area_m2, solid.area_m2)
+    f_tube, f_solid = _free_free_bending_hz(tube, L), _free_free_bending_hz(solid, L)
+    euler = lambda s: 4.7300**2 / (2 * np.pi * L**2) * np.sqrt(210e9 * s.i_vertical_m4 / (7850 * s.area_m2))
+    assert abs(f_solid / euler(solid) - 1) < 0.02
+    # the tube's thin webs carry the shear (kappa 0.29): Timoshenko's shear lowers it a few per cent
+    assert 0.92 < f_tube / euler(tube) < 0.99
+    assert f_tube / f_solid > 1.9

@@ -91,3 +91,21 @@ def test_calibration_from_published_parameters_reaches_targets():
     d = res.as_dict()
     assert d["max_abs_error_pct"] < 5 and d["mean_abs_error_pct"] <= 3
 
+
+
+def test_a_tube_sleeper_adds_its_wall_to_the_fit_and_refuses_a_wall_over_half_its_section():
+    import dataclasses
+
+    from solver_bridge.calibration import TUBE_WALL, fit_set
+    from solver_bridge.joint_calibration import JOINT_FIT, joint_fit_for
+    from solver_bridge.schema import ParameterError, validate
+    from solver_bridge.track_parameters import TrackParameters
+
+    solid = TrackParameters()
+    tube = dataclasses.replace(solid, sleeper=dataclasses.replace(solid.sleeper, wall_thickness_m=0.003))
+    assert TUBE_WALL not in fit_set(solid, "z") and TUBE_WALL in fit_set(tube, "z")
+    assert TUBE_WALL not in fit_set(tube, "y")
+    assert joint_fit_for(solid) == JOINT_FIT and len(joint_fit_for(tube)) == len(JOINT_FIT) + 1
+    thick = dataclasses.replace(solid, sleeper=dataclasses.replace(solid.sleeper, wall_thickness_m=0.5 * solid.sleeper.height_m))
+    with pytest.raises(ParameterError, match="sleeper.wall_thickness_m"):
+        validate(thick)
