@@ -25,13 +25,14 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg as sla
 from numpy.typing import NDArray
 from scipy.optimize import brentq
 
 from solver_bridge.contact import CreepLaw, HertzPatch, creep_forces, creep_law, hertz_patch, ring_spin_creepage
 from solver_bridge.damped_kernel import knot_compliance_d, pair_tables, real_tables
 from solver_bridge.damped_modes import RealForm, cached_real_form, damped_cache_path, kernel_columns
+from solver_bridge.first_order_hold import foh as _foh
+from solver_bridge.first_order_hold import modal_foh as _modal_foh
 from solver_bridge.lumping import LumpedTrack, joint_coherence, lumped_track
 from solver_bridge.rolling_parameters import ContactParameters, OperatingCondition, Roughness, Simulation, WheelAssembly
 from solver_bridge.roughness import Profile, add_joint_dips, contact_filtered, load_profile_csv, synthetic_profile
@@ -124,36 +125,6 @@ def steady_contact(inputs: RollingInputs) -> SteadyContact:
         nux = float(brentq(g, 0.0, -hi if fx_target > 0 else hi, xtol=1e-14))
     fy = float(creep_forces(law, n, nux, psi, spin)[1])
     return SteadyContact(patch, law, spin, nux, np.array([fx_target, fy, n]))
-
-
-def _foh(A: NDArray[np.float64], B: NDArray[np.float64], dt: float) -> tuple[NDArray, NDArray, NDArray]:
-    """Exact first-order-hold discretisation: x+ = Phi x + B0 u + B1 u+ (batched)."""
-    n, m = A.shape[-1], B.shape[-1]
-    batch = A.shape[:-2]
-    aug = np.zeros(batch + (n + 2 * m, n + 2 * m))
-    aug[..., :n, :n] = A * dt
-    aug[..., :n, n : n + m] = B * dt
-    aug[..., n : n + m, n + m :] = np.eye(m)
-    E = sla.expm(aug)
-    phi = E[..., :n, :n]
-    g1 = E[..., :n, n : n + m]
-    g2 = E[..., :n, n + m :]
-    return phi, g1 - g2, g2
-
-
-def _modal_foh(omega: NDArray[np.float64], zeta: NDArray[np.float64], dt: float) -> tuple[NDArray, ...]:
-    """FOH coefficients of unit-mass oscillators: p11, p12, p21, p22, b0q, b0v, b1q, b1v."""
-    nm = omega.size
-    A = np.zeros((nm, 2, 2))
-    A[:, 0, 1] = 1.0
-    A[:, 1, 0] = -(omega**2)
-    A[:, 1, 1] = -2.0 * zeta * omega
-    B = np.zeros((nm, 2, 1))
-    B[:, 1, 0] = 1.0
-    P, B0, B1 = _foh(A, B, dt)
-    c = np.ascontiguousarray
-    return (c(P[:, 0, 0]), c(P[:, 0, 1]), c(P[:, 1, 0]), c(P[:, 1, 1]), c(B0[:, 0, 0]), c(B0[:, 1, 0]),
-            c(B1[:, 0, 0]), c(B1[:, 1, 0]))
 
 
 class RollingRun:
