@@ -46,6 +46,55 @@ def _bands(f: np.ndarray, num: np.ndarray, den: np.ndarray) -> np.ndarray:
     return out
 
 
+def _step_cost_us(mt, dt: float, speed_m_s: float) -> float:
+    """One wheel's share of a kernel step on the fitted track, in numba: the first-order
+    hold of 3 complex states per pole and the displacement through the residues
+    interpolated at the contact (no contact solve, no wheel): best of three 200,000-step runs."""
+    from numba import njit
+
+    @njit(fastmath=True)
+    def run(nsteps, E, G0, Rre, Rim, pos, v_dt, zr, zi, F):
+        npole, npos = E.shape[0], Rre.shape[0]
+        rr, ri = np.empty(6), np.empty(6)
+        x, i, acc = 0.0, 0, 0.0
+        for n in range(nsteps):
+            x += v_dt
+            while i + 2 < npos and x >= pos[i + 1]:
+                i += 1
+            a = (x - pos[i]) / (pos[i + 1] - pos[i])
+            f = F[n % F.shape[0]]
+            u0 = u1 = u2 = 0.0
+            for k in range(npole):
+                er, ei, gr, gi = E[k].real, E[k].imag, G0[k].real, G0[k].imag
+                for j in range(3):
+                    a_r, a_i = zr[k, j], zi[k, j]
+                    zr[k, j] = er * a_r - ei * a_i + gr * f[j]
+                    zi[k, j] = er * a_i + ei * a_r + gi * f[j]
+                for c in range(6):
+                    rr[c] = Rre[i, k, c] + a * (Rre[i + 1, k, c] - Rre[i, k, c])
+                    ri[c] = Rim[i, k, c] + a * (Rim[i + 1, k, c] - Rim[i, k, c])
+                z0r, z1r, z2r, z0i, z1i, z2i = zr[k, 0], zr[k, 1], zr[k, 2], zi[k, 0], zi[k, 1], zi[k, 2]
+                u0 += rr[0] * z0r - ri[0] * z0i + rr[3] * z1r - ri[3] * z1i + rr[4] * z2r - ri[4] * z2i
+                u1 += rr[3] * z0r - ri[3] * z0i + rr[1] * z1r - ri[1] * z1i + rr[5] * z2r - ri[5] * z2i
+                u2 += rr[4] * z0r - ri[4] * z0i + rr[5] * z1r - ri[5] * z1i + rr[2] * z2r - ri[2] * z2i
+            acc += u0 + u1 + u2
+        return acc
+
+    p = mt.poles
+    E = np.exp(p * dt)
+    G0 = (E - 1.0) / p
+    Rre, Rim = np.ascontiguousarray(mt.residues.real), np.ascontiguousarray(mt.residues.imag)
+    zr, zi = np.zeros((p.size, 3)), np.zeros((p.size, 3))
+    F = np.random.default_rng(0).normal(size=(1000, 3))
+    run(1000, E, G0, Rre, Rim, mt.positions_m, speed_m_s * dt, zr, zi, F)
+    best = np.inf
+    for _ in range(3):
+        t = time.perf_counter()
+        run(200_000, E, G0, Rre, Rim, mt.positions_m, speed_m_s * dt, zr, zi, F)
+        best = min(best, time.perf_counter() - t)
+    return best / 200_000 * 1e6
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--pairs", type=int, default=40)
@@ -176,6 +225,13 @@ def main() -> None:
                      f"{b}: {v_:.0f}" for b, v_ in zip(NOMINAL, worst)))
     lines.append("")
     n_p = int(mt.poles.size)
+    sim_speed = cfg.condition.speed_m_per_s
+    cost = _step_cost_us(mt, dt, sim_speed)
+    lines.append(f"Cost: one wheel's share of a step on this track (numba, the state update and the displacement "
+                 f"through the interpolated residues; no contact solve, no wheel) {cost:.2f} us at {sim_speed:.2f} m/s "
+                 f"- two wheels {2 * cost:.2f} us of the 1.95 us a step may take at 10x real time ({fs:.0f} steps "
+                 f"per second), against 9.7 us for the exact kernel's whole step (bench/step_cost.py).")
+    lines.append("")
     lines.append(
         f"What it means for the fast model: {n_p} poles hold the exact kernel's {tr.n_modes} modes at the moving "
         "contact - the state a wheel carries is 3 complex numbers per pole, driven by its contact force alone - "
