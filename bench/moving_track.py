@@ -208,6 +208,40 @@ def main() -> None:
                  "displacement's peak-to-peak, exact, and fit / exact - 1: " + "; ".join(row) + ".")
     lines.append("")
 
+    # 2b. the rail sensor's path: the pass-by of a moving broadband force
+    from solver_bridge.moving_track import fit_sensor_path
+
+    t0 = time.perf_counter()
+    sp = fit_sensor_path(tr, s0, mt.positions_m, span, n_pairs=args.pairs, patch=patch, progress=log)
+    t_sp = time.perf_counter() - t0
+    lines.append(f"The rail sensor's path (acceleration of the head over the instrumented sleeper per contact force, "
+                 f"{sp.poles.size} poles relocated on sources within 3 spans of it, residues at the same "
+                 f"{sp.positions_m.size} source positions; {t_sp:.1f} s): a broadband force (as above) passing from "
+                 "2.5 spans before the sensor to 2.5 after, its acceleration's band level through the fit "
+                 "(block-wise, scipy.signal.lfilter per pole) minus through every mode, dB")
+    lines.append("")
+    lines.append("| speed | axis | " + " | ".join(str(b) for b in NOMINAL) + " | worst | wall exact / fit |")
+    lines.append("|---|---|" + "---|" * len(NOMINAL) + "---|---|")
+    for kmh in (8.0, 13.0, 20.0):
+        v = kmh / 3.6
+        n_pb = int(5.0 * span / v * fs)
+        x = s0 - 2.5 * span + v * np.arange(n_pb) * dt
+        fpb = np.array([230.0, 100.0, 4500.0]) + np.random.default_rng(13).normal(size=(n_pb, 3)) * np.array(
+            [30.0, 30.0, 300.0])
+        t1 = time.perf_counter()
+        _, ae = moving_load_exact(tr, x, fpb, dt, patch, sensor_arc_m=s0)
+        t2 = time.perf_counter()
+        af, _ = sp.response(x, fpb, dt)
+        t3 = time.perf_counter()
+        for c in range(3):
+            fw, pa = welch(ae[cut:, c], fs, nperseg=2048)
+            _, pb = welch(af[cut:, c], fs, nperseg=2048)
+            e = _bands(fw, pb, pa)
+            lines.append(f"| {kmh:g} km/h | {'xyz'[c]} | " + " | ".join(f"{v_:+.1f}" for v_ in e)
+                         + f" | {np.nanmax(np.abs(e)):.1f} | {t2 - t1:.1f} / {t3 - t2:.2f} s |")
+        log(f"sensor pass-by at {kmh:g} km/h done")
+    lines.append("")
+
     # 3. the two wheels' coupling through the ring
     fc = np.geomspace(80.0, 11500.0, 700)
     w = 2 * np.pi * fc
@@ -242,8 +276,9 @@ def main() -> None:
         "effect, which a first-order source-offset term (the receptance's derivative along the rail on a second "
         "state per pole) did not remove (tried, not kept). The contacts' coupling through the ring is 19-50 dB "
         "below the point receptance: under 1 dB wherever it is under -20 dB, so the fast model may leave it out "
-        "except at 400 Hz (the full-track resonance, -19 dB: 0.5 dB at most). Not yet the rolling kernel: the "
-        "contact, wheel and output step on this track, and the rail sensor's output path, come next.")
+        "except at 400 Hz (the full-track resonance, -19 dB: 0.5 dB at most). The rail sensor's path holds 0.6 dB "
+        "to 10 kHz through a pass-by, computed block by block after the step (no feedback into the contact). Not "
+        "yet the rolling kernel: the contact, wheel and output step on this track comes next.")
     lines.append("")
     from benchmarks_md import report
 

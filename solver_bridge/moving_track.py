@@ -220,6 +220,108 @@ def fit_moving_track(
     return MovingTrack(poles, res, const, positions, C, (float(band_hz[0]), float(band_hz[1])))
 
 
+@dataclass(frozen=True)
+class SensorPath:
+    """The rail sensor's acceleration (m/s^2) per contact force (N) at a moving source:
+    shared poles, residues ``residues[position, pole, 3 * sensor axis + force axis]`` and
+    a feedthrough ``constant[position, 9]`` at the source arcs ``positions_m``. The
+    source's position weights the input (``z' = p z + R(x(t)) F``, ``a = sum 2 Re z + D F``):
+    the receiver stands still, so the form is the modes' own."""
+
+    poles: NDArray[np.complex128]
+    residues: NDArray[np.complex128]
+    constant: NDArray[np.float64]
+    positions_m: NDArray[np.float64]
+    circumference_m: float
+
+    def weights(self, arcs_m: NDArray[np.float64]) -> tuple[NDArray[np.complex128], NDArray[np.float64]]:
+        """Residues (n, poles, 9) and constants (n, 9) at many source arcs, interpolated."""
+        x = np.mod(np.asarray(arcs_m, float), self.circumference_m)
+        pos = np.append(self.positions_m, self.circumference_m)
+        i = np.clip(np.searchsorted(pos, x, side="right") - 1, 0, self.positions_m.size - 1)
+        j = (i + 1) % self.positions_m.size
+        a = ((x - pos[i]) / (pos[i + 1] - pos[i]))[:, None]
+        return ((1 - a)[:, :, None] * self.residues[i] + a[:, :, None] * self.residues[j],
+                (1 - a) * self.constant[i] + a * self.constant[j])
+
+    def response(self, arcs_m: NDArray[np.float64], force_n: NDArray[np.float64], dt_s: float,
+                 state: tuple[NDArray[np.complex128], NDArray[np.complex128]] | None = None,
+                 ) -> tuple[NDArray[np.float64], tuple[NDArray[np.complex128], NDArray[np.complex128]]]:
+        """(n, 3) sensor acceleration for one contact's force history (n, 3) at the arcs:
+        one first-order-hold recursion per pole over the whole block (scipy.signal.lfilter),
+        no feedback into the contact. ``state``: a previous block's end (its last states and
+        inputs, (poles, 3) each); None starts at rest under the first force. Returns the
+        acceleration and the end state."""
+        from scipy.signal import lfilter
+
+        n, npole = len(arcs_m), self.poles.size
+        R, D = self.weights(arcs_m)
+        u = np.einsum("npsf,nf->nps", R.reshape(n, npole, 3, 3), force_n)  # (n, poles, sensor axes)
+        E, G0, G1 = _foh_pole(self.poles, dt_s)
+        # z' = p z + u at rest under a constant u is z = -u / p
+        z_prev, u_prev = (-u[0] / self.poles[:, None], u[0]) if state is None else state
+        z = np.empty_like(u)
+        for k in range(npole):
+            # z[i] = G1 u[i] + G0 u[i-1] + E z[i-1]: the first step's memory as lfilter's zi
+            zi = (G0[k] * u_prev[k] + E[k] * z_prev[k])[None, :]
+            z[:, k], _ = lfilter([G1[k], G0[k]], [1.0, -E[k]], u[:, k], axis=0, zi=zi)
+        half = np.where(self.poles.imag == 0, 0.5, 1.0)  # a real pole's residue counts once
+        acc = 2.0 * np.real(np.einsum("k,nks->ns", half, z)) + np.einsum("nsf,nf->ns", D.reshape(n, 3, 3), force_n)
+        return acc, (z[-1], u[-1])
+
+
+def sensor_transfer(track: ModalTrack, sensor_arc_m: float, arcs_m: NDArray[np.float64],
+                    f_hz: NDArray[np.float64], patch: Patch = Patch()) -> NDArray[np.complex128]:
+    """(F, n, 9) accelerance (m/s^2 per N) from a contact force at the arcs to the rail
+    head over the sensor, every kept mode with its diagonal damping (sensor axis major)."""
+    w = 2 * np.pi * np.asarray(f_hz, float)
+    inv = -(w[None] ** 2) / (track.omega[:, None] ** 2 - w[None] ** 2
+                             + 2j * (track.zeta * track.omega)[:, None] * w[None])
+    Ss = track.head_shape(float(sensor_arc_m))
+    S = contact_shapes(track, arcs_m, patch)
+    out = np.empty((w.size, len(arcs_m), 9), dtype=complex)
+    for c in range(9):
+        i, j = divmod(c, 3)
+        P = Ss[i][None, :] * S[:, j, :]
+        out[:, :, c] = (P @ inv.real + 1j * (P @ inv.imag)).T
+    return out
+
+
+def fit_sensor_path(track: ModalTrack, sensor_arc_m: float, positions_m: NDArray[np.float64], span_m: float,
+                    n_pairs: int = 40, band_hz: tuple[float, float] = (50.0, 12000.0), n_freq: int = 400,
+                    near_spans: float = 3.0, patch: Patch = Patch(),
+                    progress: Callable[[str], None] | None = None) -> SensorPath:
+    """Fit the sensor path: poles relocated on sources within ``near_spans`` spans of the
+    sensor (its pass-by window, where its signal is), residues at every source position of
+    ``positions_m`` round the ring, each block of positions weighted by its mean level."""
+    C = track.circumference_m
+    f = np.geomspace(band_hz[0], band_hz[1], n_freq)
+    s = 2j * np.pi * f
+    near = sensor_arc_m + span_m * np.linspace(-near_spans, near_spans, 25)
+    Hn = sensor_transfer(track, sensor_arc_m, near, f, patch)
+    # each source by the level of the sensor's response to it, each axis pair relative
+    Wn = 1.0 / np.maximum(np.abs(Hn), 1e-3 * np.abs(Hn).max(axis=(0, 1), keepdims=True))
+    if progress:
+        progress(f"sensor path: relocating {n_pairs} pole pairs on {near.size} sources")
+    poles = relocate_poles(s, Hn.reshape(f.size, -1), Wn.reshape(f.size, -1),
+                           starting_poles(band_hz[0] * 1.2, band_hz[1] * 0.9, n_pairs))
+    n_pos = positions_m.size
+    res = np.empty((n_pos, poles.size, 9), dtype=complex)
+    const = np.empty((n_pos, 9))
+    block = 256
+    for b0 in range(0, n_pos, block):
+        arcs = positions_m[b0:b0 + block]
+        H = sensor_transfer(track, sensor_arc_m, arcs, f, patch)
+        for c in range(9):
+            w = 1.0 / np.maximum(np.abs(H[:, :, c]).mean(axis=1), 1e-30)
+            r, d = fit_residues(s, H[:, :, c], w, poles)
+            res[b0:b0 + arcs.size, :, c] = r.T
+            const[b0:b0 + arcs.size, c] = d
+        if progress:
+            progress(f"  sensor residues {min(b0 + block, n_pos)}/{n_pos} positions")
+    return SensorPath(poles, res, const, np.asarray(positions_m, float), C)
+
+
 def moving_track_path(basis: Path, **fit_args) -> Path:
     """Where the fit (with ``fit_args`` of :func:`fit_moving_track`) of the basis cached at
     ``basis`` is cached, beside it."""
@@ -279,9 +381,10 @@ def moving_load_fitted(mt: MovingTrack, arcs_m: NDArray[np.float64], force_n: ND
 
 
 def moving_load_exact(track: ModalTrack, arcs_m: NDArray[np.float64], force_n: NDArray[np.float64],
-                      dt_s: float, patch: Patch = Patch()) -> NDArray[np.float64]:
+                      dt_s: float, patch: Patch = Patch(), sensor_arc_m: float | None = None):
     """The same with every kept mode, its input and output shape at the contact's present
-    position (the exact rolling kernel's track, first-order hold per mode)."""
+    position (the exact rolling kernel's track, first-order hold per mode). With
+    ``sensor_arc_m``: also the rail head's acceleration there, (displacement, acceleration)."""
     p11, p12, p21, p22, b0q, b0v, b1q, b1v = modal_foh(track.omega, track.zeta, dt_s)
     S = contact_shapes(track, arcs_m[:1], patch)[0]
     fm_prev = S.T @ force_n[0]
@@ -289,14 +392,19 @@ def moving_load_exact(track: ModalTrack, arcs_m: NDArray[np.float64], force_n: N
     qd = np.zeros_like(q)
     out = np.empty((len(arcs_m), 3))
     out[0] = S @ q
+    Ss = track.head_shape(float(sensor_arc_m)) if sensor_arc_m is not None else None
+    acc = np.zeros((len(arcs_m), 3))
+    two_zw, w2 = 2.0 * track.zeta * track.omega, track.omega**2
     for i in range(1, len(arcs_m)):
         S = contact_shapes(track, arcs_m[i:i + 1], patch)[0]
         fm = S.T @ force_n[i]
         q, qd = (p11 * q + p12 * qd + b0q * fm_prev + b1q * fm, p21 * q + p22 * qd + b0v * fm_prev + b1v * fm)
         fm_prev = fm
         out[i] = S @ q
-    return out
+        if Ss is not None:
+            acc[i] = Ss @ (fm - two_zw * qd - w2 * q)
+    return (out, acc) if Ss is not None else out
 
 
-__all__ = ["MovingTrack", "PAIRS", "Patch", "cached_moving_track", "exact_receptance", "fit_moving_track",
+__all__ = ["MovingTrack", "PAIRS", "Patch", "SensorPath", "fit_sensor_path", "sensor_transfer", "cached_moving_track", "exact_receptance", "fit_moving_track",
            "moving_load_exact", "moving_load_fitted", "moving_track_path", "unpack"]

@@ -13,6 +13,7 @@ from solver_bridge.moving_track import (
     cached_moving_track,
     exact_receptance,
     fit_moving_track,
+    fit_sensor_path,
     moving_load_exact,
     moving_load_fitted,
 )
@@ -93,6 +94,33 @@ def test_moving_load_through_the_fit_follows_the_exact_modes(fitted):
     ue, uf = moving_load_exact(tr, x, steady, 1 / fs, patch)[cut:], moving_load_fitted(mt, x, steady, 1 / fs)[cut:]
     for c in range(3):
         assert abs(np.ptp(uf[:, c]) / np.ptp(ue[:, c]) - 1) < 0.03, "xyz"[c]
+
+
+def test_the_rail_sensor_path_follows_the_exact_modes_through_a_pass_by(fitted):
+    """The sensor's acceleration per contact force, its poles on sources near the sensor,
+    computed block-wise after the fact (no feedback into the contact), and in two blocks
+    the same as in one."""
+    tr, mt, patch, _, s0 = fitted
+    span = tr.circumference_m / 100
+    near = mt.positions_m[np.abs(mt.positions_m - s0) < 3.5 * span]
+    sp = fit_sensor_path(tr, s0, near, span, patch=patch)
+    fs = 51200.0
+    v = 13.0 / 3.6
+    n = int(5.0 * span / v * fs)
+    x = s0 - 2.5 * span + v * np.arange(n) / fs
+    force = np.array([230.0, 100.0, 4500.0]) + np.random.default_rng(8).normal(size=(n, 3)) * np.array([30, 30, 300])
+    _, ae = moving_load_exact(tr, x, force, 1 / fs, patch, sensor_arc_m=s0)
+    af, _ = sp.response(x, force, 1 / fs)
+    cut = int(0.01 * fs)
+    for c in range(3):
+        fw, pa = welch(ae[cut:, c], fs, nperseg=2048)
+        _, pb = welch(af[cut:, c], fs, nperseg=2048)
+        err = _bands(fw, pb, pa)
+        assert np.nanmax(np.abs(err)) < 1.0, ("xyz"[c], err.round(1))
+    h = n // 2
+    a1, st = sp.response(x[:h], force[:h], 1 / fs)
+    a2, _ = sp.response(x[h:], force[h:], 1 / fs, state=st)
+    assert np.allclose(np.concatenate([a1, a2]), af, rtol=0, atol=1e-9 * np.abs(af).max())
 
 
 def test_the_fit_is_cached_bit_exact(fitted, tmp_path):
