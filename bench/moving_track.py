@@ -98,7 +98,7 @@ def _step_cost_us(mt, dt: float, speed_m_s: float) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--pairs", type=int, default=40)
-    ap.add_argument("--step-mm", type=float, default=2.5)
+    ap.add_argument("--step-mm", type=float, default=1.25)
     ap.add_argument("--pole-positions", type=int, default=64)
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
@@ -176,6 +176,7 @@ def main() -> None:
     lines.append("| speed | axis | " + " | ".join(str(b) for b in NOMINAL) + " | worst | mean | p-p | wall exact / fit |")
     lines.append("|---|---|" + "---|" * len(NOMINAL) + "---|---|---|---|")
     cut = int(0.03 * fs)  # both start at rest under the first force: their start transients differ
+    worst_axis = np.zeros(3)
     for kmh in (8.0, 13.0, 20.0):
         v = kmh / 3.6
         x = s0 + v * np.arange(n) * dt
@@ -190,6 +191,7 @@ def main() -> None:
             fw, pa = welch(a, fs, nperseg=2048)
             _, pb = welch(b, fs, nperseg=2048)
             e = _bands(fw, pb, pa)
+            worst_axis[c] = max(worst_axis[c], np.nanmax(np.abs(e)))
             lines.append(f"| {kmh:g} km/h | {'xyz'[c]} | " + " | ".join(f"{v_:+.1f}" for v_ in e)
                          + f" | {np.nanmax(np.abs(e)):.1f} | {100 * (b.mean() / a.mean() - 1):+.2f} % | "
                          f"{100 * (np.ptp(low_b) / np.ptp(low_a) - 1):+.1f} % | {t2 - t1:.1f} / {t3 - t2:.1f} s |")
@@ -269,12 +271,13 @@ def main() -> None:
     lines.append(
         f"What it means for the fast model: {n_p} poles hold the exact kernel's {tr.n_modes} modes at the moving "
         "contact - the state a wheel carries is 3 complex numbers per pole, driven by its contact force alone - "
-        "and the residues' table costs a linear interpolation per step. Vertical and lateral follow the exact modes "
-        "under a moving load to a few tenths of a dB in every band to 10 kHz and the sleeper passing to 2 %. The "
-        "longitudinal head motion (the rail's slope under the head) is the weak axis: single bands 1.5-3.6 dB off "
-        "at 0.2-1 kHz under the moving load while its receptance holds 0.5 dB off the table - a moving-frame "
-        "effect, which a first-order source-offset term (the receptance's derivative along the rail on a second "
-        "state per pole) did not remove (tried, not kept). The contacts' coupling through the ring is 19-50 dB "
+        "and the residues' table costs a linear interpolation per step. Under a moving load at the three speeds the "
+        f"fit follows the exact modes within {worst_axis[0]:.1f} / {worst_axis[1]:.1f} / {worst_axis[2]:.1f} dB "
+        "(x / y / z) in every band to 10 kHz. The longitudinal head motion (the rail's slope under the head) sets "
+        "the table's step: with 2.6 mm it was 1.5-3.6 dB off in single bands at 0.2-1 kHz (its receptance 0.5 dB "
+        "off the table), with 7.8 mm 2-7 dB; a first-order source-offset term (the moving-frame form's "
+        "neglect of how far the contact moved while the track remembers) was tried against that and did not "
+        "help: the error was the table's, not the moving frame's. The contacts' coupling through the ring is 19-50 dB "
         "below the point receptance: under 1 dB wherever it is under -20 dB, so the fast model may leave it out "
         "except at 400 Hz (the full-track resonance, -19 dB: 0.5 dB at most). The rail sensor's path holds 0.6 dB "
         "to 10 kHz through a pass-by, computed block by block after the step (no feedback into the contact). Not "

@@ -18,7 +18,8 @@ remembers the force, (x(t) - x(tau)) dG/dx_source; at the rig's speeds that dist
 millimetres against a span of 125 mm (measured against the exact modes in
 ``bench/moving_track.py``). The residues' position table must be fine, though: the
 longitudinal components change within millimetres over a seat (the head's x comes from
-the rail's slope), and a 7.8 mm table put 2-7 dB errors into them.
+the rail's slope): under a moving load a 7.8 mm table put 2-7 dB errors into them, a 2.6
+mm one still 1.5-3.6 dB in single bands; 1.2 mm (13 per rail element) holds 0.9 dB.
 """
 
 from __future__ import annotations
@@ -152,7 +153,7 @@ def _weights(H: NDArray[np.complex128]) -> NDArray[np.float64]:
 def fit_moving_track(
     track: ModalTrack,
     n_pairs: int = 40,
-    position_step_m: float = 2.5e-3,
+    position_step_m: float = 1.25e-3,
     band_hz: tuple[float, float] = (50.0, 12000.0),
     n_freq: int = 400,
     pole_positions: int = 64,

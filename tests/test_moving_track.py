@@ -71,8 +71,7 @@ def test_moving_load_through_the_fit_follows_the_exact_modes(fitted):
     """A broadband force moving at 13 km/h over the instrumented sleeper's spans: the
     rail head's displacement band by band, and the sleeper passing under the steady
     forces alone (the moving-frame form reads the force's past through the receptance at
-    the present position: the longitudinal head motion, the rail's slope, is its weak
-    axis)."""
+    the present position)."""
     tr, mt, patch, _, s0 = fitted
     fs = 51200.0
     n = int(0.08 * fs)
@@ -82,9 +81,8 @@ def test_moving_load_through_the_fit_follows_the_exact_modes(fitted):
     force = mean + rng.normal(size=(n, 3)) * np.array([30.0, 30.0, 300.0])
     ue, uf = moving_load_exact(tr, x, force, 1 / fs, patch), moving_load_fitted(mt, x, force, 1 / fs)
     cut = int(0.03 * fs)
-    # x: 2-3.6 dB off in single bands at 0.5-1 kHz (bench/moving_track.py), where y and z
-    # hold 0.5 dB - measured, not yet understood; the limit guards against worse
-    for c, limit in ((0, 4.0), (1, 0.5), (2, 0.5)):
+    # x, the rail's slope under the head, needs the fine table (at 2.6 mm: 1.5-3.6 dB off)
+    for c, limit in ((0, 1.5), (1, 0.5), (2, 0.5)):
         fw, pa = welch(ue[cut:, c], fs, nperseg=2048)
         _, pb = welch(uf[cut:, c], fs, nperseg=2048)
         err = _bands(fw, pb, pa)
