@@ -148,10 +148,11 @@ def main() -> None:
         lines.append("")
         lines.append("| component | " + " | ".join(str(b) for b in NOMINAL) + " |")
         lines.append("|---|" + "---|" * len(NOMINAL))
+        fits = [mt.receptance(a, f) for a in group]
         for c in range(6):
             errs = []
-            for q, a in enumerate(group):
-                Hf = mt.receptance(a, f)[:, PAIRS[c][0], PAIRS[c][1]]
+            for q in range(len(group)):
+                Hf = fits[q][:, PAIRS[c][0], PAIRS[c][1]]
                 h = He[:, q, c]
                 errs.append(_bands(f, np.abs(Hf - h) ** 2 + np.abs(h) ** 2, np.abs(h) ** 2))
             errs = np.array(errs)

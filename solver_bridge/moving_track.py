@@ -103,26 +103,37 @@ class Patch:
         return x, w / w.sum()
 
 
+class _PatchShapes:
+    """The patch's averaged shape at each kernel knot, computed once per knot."""
+
+    def __init__(self, track: ModalTrack, patch: Patch) -> None:
+        self.track, self.knot = track, patch.knot_m
+        self.dx, self.wt = patch.offsets_and_weights()
+        self.cache: dict[int, NDArray[np.float64]] = {}
+
+    def knot_shape(self, i: int) -> NDArray[np.float64]:
+        if i not in self.cache:
+            self.cache[i] = sum(w * self.track.head_shape(float(i * self.knot + d)) for d, w in zip(self.dx, self.wt))
+        return self.cache[i]
+
+    def at(self, arc_m: float) -> NDArray[np.float64]:
+        u = float(arc_m) / self.knot
+        i = int(np.floor(u))
+        al = u - i
+        return self.knot_shape(i) if al == 0.0 else (1 - al) * self.knot_shape(i) + al * self.knot_shape(i + 1)
+
+
 def contact_shapes(track: ModalTrack, arcs_m: NDArray[np.float64], patch: Patch = Patch()) -> NDArray[np.float64]:
     """(n, 3, n_modes) rail-head shapes the contact patch sees at the arcs, as the exact
     kernel takes them: the patch's average centred on each knot (knot i at arc
     i * knot_m), linear between the two knots about the arc."""
-    dx, wt = patch.offsets_and_weights()
-    knot = patch.knot_m
-    cache: dict[int, NDArray[np.float64]] = {}
+    shapes = _PatchShapes(track, patch)
+    return np.array([shapes.at(a) for a in arcs_m])
 
-    def at_knot(i: int) -> NDArray[np.float64]:
-        if i not in cache:
-            cache[i] = sum(w * track.head_shape(float(i * knot + d)) for d, w in zip(dx, wt))
-        return cache[i]
 
-    out = []
-    for a in arcs_m:
-        u = float(a) / knot
-        i = int(np.floor(u))
-        al = u - i
-        out.append(at_knot(i) if al == 0.0 else (1 - al) * at_knot(i) + al * at_knot(i + 1))
-    return np.array(out)
+def _modal_sum(P: NDArray[np.float64], inv: NDArray[np.complex128]) -> NDArray[np.complex128]:
+    """(F, n) sum over modes of the shape products P (n, modes) times inv (modes, F)."""
+    return (P @ inv.real + 1j * (P @ inv.imag)).T
 
 
 def exact_receptance(track: ModalTrack, arcs_m: NDArray[np.float64], f_hz: NDArray[np.float64],
@@ -134,8 +145,7 @@ def exact_receptance(track: ModalTrack, arcs_m: NDArray[np.float64], f_hz: NDArr
     S = contact_shapes(track, arcs_m, patch)
     out = np.empty((w.size, len(arcs_m), 6), dtype=complex)
     for c, (i, j) in enumerate(PAIRS):
-        P = S[:, i, :] * S[:, j, :]  # (n, modes)
-        out[:, :, c] = (P @ inv.real + 1j * (P @ inv.imag)).T
+        out[:, :, c] = _modal_sum(S[:, i, :] * S[:, j, :], inv)
     return out
 
 
@@ -283,8 +293,7 @@ def sensor_transfer(track: ModalTrack, sensor_arc_m: float, arcs_m: NDArray[np.f
     out = np.empty((w.size, len(arcs_m), 9), dtype=complex)
     for c in range(9):
         i, j = divmod(c, 3)
-        P = Ss[i][None, :] * S[:, j, :]
-        out[:, :, c] = (P @ inv.real + 1j * (P @ inv.imag)).T
+        out[:, :, c] = _modal_sum(Ss[i][None, :] * S[:, j, :], inv)
     return out
 
 
@@ -387,7 +396,8 @@ def moving_load_exact(track: ModalTrack, arcs_m: NDArray[np.float64], force_n: N
     position (the exact rolling kernel's track, first-order hold per mode). With
     ``sensor_arc_m``: also the rail head's acceleration there, (displacement, acceleration)."""
     p11, p12, p21, p22, b0q, b0v, b1q, b1v = modal_foh(track.omega, track.zeta, dt_s)
-    S = contact_shapes(track, arcs_m[:1], patch)[0]
+    shapes = _PatchShapes(track, patch)
+    S = shapes.at(arcs_m[0])
     fm_prev = S.T @ force_n[0]
     q = fm_prev / track.omega**2
     qd = np.zeros_like(q)
@@ -397,7 +407,7 @@ def moving_load_exact(track: ModalTrack, arcs_m: NDArray[np.float64], force_n: N
     acc = np.zeros((len(arcs_m), 3))
     two_zw, w2 = 2.0 * track.zeta * track.omega, track.omega**2
     for i in range(1, len(arcs_m)):
-        S = contact_shapes(track, arcs_m[i:i + 1], patch)[0]
+        S = shapes.at(arcs_m[i])
         fm = S.T @ force_n[i]
         q, qd = (p11 * q + p12 * qd + b0q * fm_prev + b1q * fm, p21 * q + p22 * qd + b0v * fm_prev + b1v * fm)
         fm_prev = fm
